@@ -1,0 +1,7 @@
+"""hddpg: the front door of the project (CLI, errors, config loading, logging).
+
+The science lives in ``agents/``, the wire contract in ``protocol/``, and the running
+services in ``services/``; this package only holds what every one of them shares.
+"""
+
+__version__ = "0.1.0"

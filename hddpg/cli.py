@@ -1,0 +1,79 @@
+"""``hddpg``: the one command-line front door.
+
+Each subcommand lives in the module that owns the concept and exposes
+``main(argv: list[str] | None) -> int``; this file only maps names to modules and is
+imported lazily, so ``hddpg --help`` stays instant and a service's heavy imports
+(torch, pybullet) load only when that service runs. Errors the project raises on
+purpose (``HddpgError``: bad config, bad argument, protocol violation) end as one
+readable line and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Callable, Sequence
+
+from hddpg.errors import HddpgError
+
+# "name" or "group name" -> (module with main(argv), one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "protocol show": ("protocol.show", "subscribe to a key expression and print decoded messages"),
+    "protocol check": (
+        "protocol.check",
+        "validate everything seen on a run's keys against the schema",
+    ),
+    "sim show": (
+        "services.sim.show",
+        "write top-down trajectory and camera pictures of a scenario",
+    ),
+    "params": ("agents.params", "print the parameter-count table against the thesis's figures"),
+}
+
+
+def run_entry(main: Callable[[list[str] | None], int], argv: Sequence[str] | None = None) -> int:
+    """Run a subcommand's ``main``, turning project errors into one line on stderr."""
+    try:
+        return int(main(list(argv) if argv is not None else None) or 0)
+    except HddpgError as e:
+        print(f"hddpg: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+def _usage() -> str:
+    width = max(len(k) for k in COMMANDS)
+    lines = ["usage: hddpg COMMAND [ARGS...]   (hddpg COMMAND --help for its options)", ""]
+    lines += [f"  {name:<{width}}  {doc}" for name, (_, doc) in sorted(COMMANDS.items())]
+    return "\n".join(lines)
+
+
+def resolve(argv: Sequence[str]) -> tuple[str, list[str]]:
+    """Split argv into (command name, rest), matching two-word commands first."""
+    if len(argv) >= 2 and f"{argv[0]} {argv[1]}" in COMMANDS:
+        return f"{argv[0]} {argv[1]}", list(argv[2:])
+    if argv and argv[0] in COMMANDS:
+        return argv[0], list(argv[1:])
+    raise KeyError(" ".join(argv[:2]))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    try:
+        name, rest = resolve(argv)
+    except KeyError:
+        print(
+            f"hddpg: error: unknown command {' '.join(argv[:2])!r}\n\n{_usage()}", file=sys.stderr
+        )
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    sys.argv[0] = f"hddpg {name}"
+    return run_entry(module.main, rest)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
