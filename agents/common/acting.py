@@ -1,0 +1,114 @@
+"""What every policy shares: decisions, weights loading, seeding, OU noise in either unit.
+
+A policy runs in a simulator or the evaluator on the latest published weights. It keeps
+its own numpy RNG (seeded by ``seed``) for OU noise and ε-greedy choices, so a
+simulator's exploration is reproducible and independent of torch's global RNG.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from torch import nn
+
+from agents.common.device import select_device
+from agents.common.noise import OUNoise
+from agents.common.spec import ObsSpec
+from agents.common.weights import load_weights
+from hddpg.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What a policy decided: ``action`` float32 in thesis units, and which actor chose it
+    (for DQN: the index of the chosen fixed skill)."""
+
+    action: np.ndarray
+    actor: int
+
+
+def build_acting(build: Any, seed: int) -> nn.Module:
+    """Build a network with torch's global RNG seeded to ``seed``, restoring it afterwards."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return build()
+
+
+class PolicyBase:
+    """Shared policy plumbing; each algorithm's ``Policy`` adds ``act`` and its exploration."""
+
+    n_actors: int = 1
+
+    def __init__(
+        self, spec: ObsSpec, network: nn.Module, device: str | torch.device | None, seed: int
+    ) -> None:
+        self.spec = spec
+        self.device = select_device(device or "cpu")
+        self.network = network.to(self.device).eval()
+        for p in self.network.parameters():
+            p.requires_grad_(False)
+        self.rng = np.random.default_rng(seed)
+
+    def load_weights(self, arrays: Mapping[str, np.ndarray]) -> None:
+        """Replace the acting weights; ``WeightsError`` (weights untouched) on any mismatch."""
+        load_weights(self.network, arrays)
+
+    def seed(self, seed: int) -> None:
+        """Reseed exploration (OU noise, ε-greedy)."""
+        self.rng = np.random.default_rng(seed)
+        for noise in self._noises():
+            noise.rng = self.rng
+
+    def _noises(self) -> list[OUNoise]:
+        return []
+
+    def _obs(self, obs: Mapping[str, Any]) -> tuple[torch.Tensor | None, torch.Tensor]:
+        return self.spec.to_tensors(obs, self.device)
+
+    def _check_actor(self, actor: int | None) -> None:
+        if actor is not None and not (isinstance(actor, int) and 0 <= actor < self.n_actors):
+            raise ConfigError(f"act: actor must be in 0..{self.n_actors - 1}, got {actor!r}")
+
+
+def check_sigma(sigma: Sequence[float], n: int) -> np.ndarray:
+    """Per-actor OU intensities: ``n`` values (or one, broadcast), finite and >= 0."""
+    s = np.asarray(sigma, dtype=np.float64).reshape(-1)
+    if s.size == 1:
+        s = np.repeat(s, n)
+    if s.size != n or not np.all(np.isfinite(s)) or np.any(s < 0):
+        raise ConfigError(f"set_exploration.sigma: expected {n} finite values >= 0, got {sigma!r}")
+    return s
+
+
+def check_epsilon(epsilon: float) -> float:
+    if not (isinstance(epsilon, int | float) and 0.0 <= epsilon <= 1.0):
+        raise ConfigError(f"set_exploration.epsilon: expected a value in [0, 1], got {epsilon!r}")
+    return float(epsilon)
+
+
+def epsilon_greedy(q: np.ndarray, epsilon: float, rng: np.random.Generator) -> int:
+    """With probability ε a uniformly random index, otherwise argmax q (ties: lowest)."""
+    if rng.random() < epsilon:
+        return int(rng.integers(len(q)))
+    return int(np.argmax(q))
+
+
+def add_noise(
+    action_norm: np.ndarray,
+    noise: np.ndarray,
+    *,
+    units: Literal["normalized", "thesis"],
+    action_max: float,
+) -> np.ndarray:
+    """Noisy action in thesis units, clipped to [−action_max, action_max].
+
+    ``action_norm`` is the actor's tanh output in [−1, 1]; ``noise`` is an OU sample whose
+    σ is read in normalised units (1 = full range) or in thesis units (1 = 0.22 m/s).
+    """
+    if units == "normalized":
+        return (np.clip(action_norm + noise, -1.0, 1.0) * action_max).astype(np.float32)
+    return np.clip(action_norm * action_max + noise, -action_max, action_max).astype(np.float32)

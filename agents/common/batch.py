@@ -1,0 +1,111 @@
+"""A minibatch of transitions as numpy arrays (what replay hands the learner), and its
+tensor form on the learner's device.
+
+Thesis units throughout: ``action`` in [-5, 5]. ``rewards`` is the reward vector over
+the env's task set (every executed action scored by every task, §4.2); ``meta_reward``
+the compound reward (§5.3.1). ``terminated`` and ``truncated`` are kept apart because
+only a true terminal cuts the bootstrap; a truncated transition bootstraps γ·Q'.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from agents.common.spec import ObsSpec
+from hddpg.errors import HddpgError
+
+
+class BatchError(HddpgError, ValueError):
+    """A batch's arrays have the wrong shape or dtype for the learner's spec."""
+
+
+@dataclass(frozen=True)
+class Batch:
+    """B transitions. Images are uint8 ``(B, k, 64, 64)`` or None in the image-free variant."""
+
+    image: np.ndarray | None
+    sensors: np.ndarray
+    action: np.ndarray
+    actor: np.ndarray
+    rewards: np.ndarray
+    meta_reward: np.ndarray
+    next_image: np.ndarray | None
+    next_sensors: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.sensors.shape[0])
+
+    def check(self, spec: ObsSpec, *, action_dim: int, n_rewards: int | None) -> None:
+        """Raise ``BatchError`` naming the first field whose shape or dtype is wrong.
+
+        ``n_rewards`` None accepts a reward vector of any width (single-task learners
+        pick one column of it).
+        """
+        b = len(self)
+        if b < 1:
+            raise BatchError("batch: empty")
+        if n_rewards is None:
+            width = self.rewards.shape[1] if getattr(self.rewards, "ndim", 0) == 2 else 0
+            n_rewards = max(int(width), 1)
+        expected: dict[str, tuple[tuple[int, ...], type]] = {
+            "sensors": ((b, spec.sensor_dim), np.float32),
+            "next_sensors": ((b, spec.sensor_dim), np.float32),
+            "action": ((b, action_dim), np.float32),
+            "actor": ((b,), np.int64),
+            "rewards": ((b, n_rewards), np.float32),
+            "meta_reward": ((b,), np.float32),
+            "terminated": ((b,), np.bool_),
+            "truncated": ((b,), np.bool_),
+        }
+        if spec.image:
+            expected["image"] = ((b, *spec.image_shape), np.uint8)
+            expected["next_image"] = ((b, *spec.image_shape), np.uint8)
+        for name, (shape, dtype) in expected.items():
+            arr = getattr(self, name)
+            if not isinstance(arr, np.ndarray) or arr.shape != shape or arr.dtype != dtype:
+                got = f"{arr.dtype} {arr.shape}" if isinstance(arr, np.ndarray) else repr(arr)
+                raise BatchError(f"batch.{name}: expected {np.dtype(dtype)} {shape}, got {got}")
+        if not spec.image and (self.image is not None or self.next_image is not None):
+            raise BatchError("batch.image: expected None for an image-free spec")
+
+    def to_tensors(self, device: torch.device) -> TensorBatch:
+        """Move to ``device`` (images stay uint8; networks scale them once, inside)."""
+
+        def t(a: np.ndarray | None) -> torch.Tensor | None:
+            if a is None:
+                return None
+            return torch.from_numpy(np.ascontiguousarray(a)).to(device, non_blocking=True)
+
+        return TensorBatch(
+            image=t(self.image),
+            sensors=t(self.sensors),
+            action=t(self.action),
+            actor=t(self.actor),
+            rewards=t(self.rewards),
+            meta_reward=t(self.meta_reward),
+            next_image=t(self.next_image),
+            next_sensors=t(self.next_sensors),
+            terminated=t(self.terminated),
+            truncated=t(self.truncated),
+        )
+
+
+@dataclass(frozen=True)
+class TensorBatch:
+    """``Batch`` on the learner's device; same fields, torch tensors."""
+
+    image: torch.Tensor | None
+    sensors: torch.Tensor
+    action: torch.Tensor
+    actor: torch.Tensor
+    rewards: torch.Tensor
+    meta_reward: torch.Tensor
+    next_image: torch.Tensor | None
+    next_sensors: torch.Tensor
+    terminated: torch.Tensor
+    truncated: torch.Tensor

@@ -1,0 +1,163 @@
+"""What every learner shares: device, online and target networks, owners (optimisers with
+explicit parameter lists), counters, test performance, checkpoints and weights export.
+
+``state_dict()`` holds only tensors and plain Python values, so ``torch.save`` followed by
+``torch.load(..., weights_only=True)`` restores a learner exactly.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from agents.common.acting import build_acting
+from agents.common.batch import Batch, TensorBatch
+from agents.common.device import select_device
+from agents.common.optim import Owner
+from agents.common.spec import ObsSpec
+from agents.common.targets import soft_update
+from agents.common.weights import WeightsError, export_weights
+from hddpg.errors import ConfigError
+
+CHECKPOINT_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class Exploration:
+    """What simulators should explore with now: per-actor OU σ and/or ε (None = n/a)."""
+
+    sigma: tuple[float, ...] | None
+    epsilon: float | None
+
+
+class LearnerBase:
+    """Subclasses set ``algorithm``, build ``owners`` and implement ``update``."""
+
+    algorithm: str = ""
+
+    def __init__(
+        self,
+        config: Any,
+        spec: ObsSpec,
+        device: str | torch.device | None,
+        build: Callable[[], nn.Module],
+        n_actors: int,
+    ) -> None:
+        self.config, self.spec = config, spec
+        self.device = select_device(device)
+        self.n_actors = n_actors
+        self.networks = build_acting(build, config.seed).to(self.device)
+        self.targets = copy.deepcopy(self.networks)
+        for p in self.targets.parameters():
+            p.requires_grad_(False)
+        self.owners: dict[str, Owner] = {}
+        self.update_count = 0
+        self.test_performance = [0.0] * n_actors
+        self.rng = torch.Generator().manual_seed(config.seed)
+
+    # -- the contract ---------------------------------------------------------------
+    def update(self, batch: Batch) -> dict[str, float]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def export_weights(self) -> dict[str, np.ndarray]:
+        """The acting weights as named float32 arrays: what ``Policy.load_weights`` takes."""
+        return export_weights(self.networks.acting)
+
+    def set_test_performance(self, performance: Sequence[float]) -> None:
+        """Latest test score per actor in [0, 1] (drives σ annealing and actor-lr annealing)."""
+        p = [float(x) for x in performance]
+        if len(p) != self.n_actors or not all(math.isfinite(x) for x in p):
+            raise ConfigError(
+                f"set_test_performance: expected {self.n_actors} finite scores, got {performance!r}"
+            )
+        self.test_performance = p
+        self._on_test_performance()
+
+    def exploration(self, env_steps: int) -> Exploration:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.config.batch_size)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "algorithm": self.algorithm,
+            "networks": self.networks.state_dict(),
+            "targets": self.targets.state_dict(),
+            "optimisers": {name: o.state_dict() for name, o in self.owners.items()},
+            "update_count": int(self.update_count),
+            "test_performance": list(self.test_performance),
+            "rng": self.rng.get_state(),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore everything ``state_dict`` saved; ``WeightsError`` if it does not fit."""
+        if not isinstance(state, Mapping):
+            raise WeightsError("checkpoint: expected a mapping")
+        if state.get("format") != CHECKPOINT_FORMAT or state.get("algorithm") != self.algorithm:
+            raise WeightsError(
+                f"checkpoint: expected format {CHECKPOINT_FORMAT} of {self.algorithm!r}, got "
+                f"format {state.get('format')!r} of {state.get('algorithm')!r}"
+            )
+        missing = {"networks", "targets", "optimisers", "update_count", "test_performance", "rng"}
+        missing -= set(state)
+        if missing:
+            raise WeightsError(f"checkpoint: missing {sorted(missing)}")
+        if set(state["optimisers"]) != set(self.owners):
+            raise WeightsError(
+                f"checkpoint.optimisers: expected {sorted(self.owners)}, "
+                f"got {sorted(state['optimisers'])}"
+            )
+        try:
+            self.networks.load_state_dict(state["networks"])
+            self.targets.load_state_dict(state["targets"])
+            for name, o in self.owners.items():
+                o.load_state_dict(state["optimisers"][name])
+        except (RuntimeError, ValueError, KeyError) as e:
+            raise WeightsError(f"checkpoint: does not fit this learner: {e}") from None
+        self.update_count = int(state["update_count"])
+        self.rng.set_state(state["rng"])
+        self.set_test_performance(state["test_performance"])
+
+    # -- helpers --------------------------------------------------------------------
+    def ownership(self) -> dict[str, list[str]]:
+        """Parameter name → the optimisers that update it (the §3.6.1 / §5.2 decision)."""
+        out: dict[str, list[str]] = {n: [] for n, _ in self.networks.named_parameters()}
+        for owner in self.owners.values():
+            for n in owner.names:
+                out[n].append(owner.name)
+        return out
+
+    def _on_test_performance(self) -> None:
+        """Hook: react to new test scores (actor learning-rate annealing)."""
+
+    def _tensors(self, batch: Batch, n_rewards: int | None, action_dim: int) -> TensorBatch:
+        batch.check(self.spec, action_dim=action_dim, n_rewards=n_rewards)
+        return batch.to_tensors(self.device)
+
+    def _soft_update(self, phi: float) -> None:
+        """Every target network follows its online network by eq 4.4."""
+        soft_update(list(self.targets.parameters()), list(self.networks.parameters()), phi)
+
+
+def named(module: nn.Module, prefix: str) -> list[tuple[str, nn.Parameter]]:
+    """``module``'s parameters named as in the root module's ``named_parameters``."""
+    return [(f"{prefix}.{n}", p) for n, p in module.named_parameters()]
+
+
+def metrics(**values: torch.Tensor | float) -> dict[str, float]:
+    """Scalars for logging, with one device sync for all of them."""
+    tensors = {k: v.detach().float().reshape(()) for k, v in values.items() if torch.is_tensor(v)}
+    out = {k: float(v) for k, v in values.items() if not torch.is_tensor(v)}
+    if tensors:
+        out.update(zip(tensors, torch.stack(list(tensors.values())).tolist(), strict=True))
+    return out

@@ -1,0 +1,80 @@
+"""DDPG settings. Defaults: Lillicrap et al.'s hyper-parameters as the thesis uses them
+(§3.5: "we use all the hyper-parameters proposed by Lillicrap et al."), and the proposed
+network with the sharing variant the thesis keeps after §3.6.1 (critic-only updates of
+the shared conv part) and sensor fusion (§3.6.2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from agents.common import checks
+from agents.common.spec import THESIS_ACTION_MAX
+
+Network = Literal["proposed", "original_cnn"]
+Sharing = Literal["critic_only", "co_trained", "none"]
+
+
+@dataclass(frozen=True)
+class DDPGConfig:
+    """One DDPG agent: one actor, one critic.
+
+    ``reward`` picks what the agent learns from: ``"task"`` = one basic task's reward,
+    ``rewards[:, task_index]`` (§3); ``"meta"`` = the compound reward ``meta_reward`` —
+    the single-actor DDPG baseline of Table 5-2.
+    """
+
+    network: Network = "proposed"
+    pooling: Literal["avg", "max"] = "avg"
+    sharing: Sharing = "critic_only"
+    sensor_fusion: bool = True
+    conv_channels: tuple[int, int, int] = (32, 64, 64)
+    mlpconv_perceptrons: int = 2
+    critic_hidden: tuple[int, ...] = (400, 300)
+    actor_hidden: tuple[int, ...] = (400, 300)
+    critic_action_layer: int = 1
+    critic_lr: float = 1e-3
+    actor_lr: float = 1e-4
+    critic_l2: float = 1e-2
+    actor_l2: float = 0.0
+    gamma: float = 0.99
+    tau: float = 1e-3
+    batch_size: int = 64
+    ou_theta: float = 0.15
+    ou_sigma: float = 0.2
+    ou_mu: float = 0.0
+    ou_dt: float = 1.0
+    noise_units: Literal["normalized", "thesis"] = "normalized"
+    action_dim: int = 2
+    action_max: float = THESIS_ACTION_MAX
+    sensor_scale: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 5.0, 5.0)
+    reward: Literal["task", "meta"] = "task"
+    task_index: int = 0
+    replay_capacity: int = 1_000_000
+    learning_starts: int = 1_000
+    updates_per_step: float = 1.0
+    seed: int = 0
+
+    n_actors = 1
+    balanced = False
+
+    def __post_init__(self) -> None:
+        checks.positive(self, "critic_lr", "actor_lr", "tau", "action_max", "updates_per_step")
+        checks.positive(self, "batch_size", "action_dim", "replay_capacity")
+        checks.non_negative(self, "critic_l2", "actor_l2", "ou_theta", "ou_sigma", "ou_dt")
+        checks.non_negative(self, "learning_starts", "mlpconv_perceptrons")
+        checks.unit_interval(self, "gamma", "tau")
+        checks.layer_sizes(self, "critic_hidden", "actor_hidden", "conv_channels")
+        checks.require(
+            0 <= self.critic_action_layer < len(self.critic_hidden),
+            "DDPGConfig.critic_action_layer",
+            f"an index into critic_hidden (0..{len(self.critic_hidden) - 1})",
+            self.critic_action_layer,
+        )
+        checks.require(self.task_index >= 0, "DDPGConfig.task_index", ">= 0", self.task_index)
+        checks.require(
+            all(s > 0 for s in self.sensor_scale),
+            "DDPGConfig.sensor_scale",
+            "positive scales",
+            self.sensor_scale,
+        )

@@ -1,0 +1,136 @@
+"""DDPG learner (§2.3.2, eq 2.17-2.20; Lillicrap et al. 2016), line by line.
+
+One update on a minibatch:
+
+1. target  y = r + γ·(1 − terminated)·Q'(s', μ'(s'))                       (eq 2.18)
+2. critic  minimise mean (Q(s, a) − y)² + L2                               (eq 2.17, 2.19)
+3. actor   ascend ∇_a Q(s, a)|_{a=μ(s)} · ∇_θ μ(s)                          (eq 2.20)
+4. targets θ' ← (1 − τ)·θ' + τ·θ                                            (eq 4.4)
+
+The actor's step uses the critic as just updated. The conv features of s are computed
+once per update (before the critic's step) and, in the ``critic_only`` variant, reused
+for the actor's step: recomputing them would cost another conv pass for a change of one
+Adam step in the conv weights.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from agents.common.batch import Batch, TensorBatch
+from agents.common.learning import Exploration, LearnerBase, metrics, named
+from agents.common.optim import Owner, l2_penalty
+from agents.common.spec import ObsSpec
+from agents.common.targets import bootstrapped_target
+from agents.ddpg.config import DDPGConfig
+from agents.ddpg.networks import DDPGNetworks
+from hddpg.errors import ConfigError
+
+
+def parameter_owners(net: DDPGNetworks, config: DDPGConfig) -> dict[str, Owner]:
+    """Which optimiser updates which layers — the one place this is decided (§3.6.1).
+
+    ``none``: each network updates its own conv part. ``co_trained``: both optimisers
+    own the one shared conv part (each with its own Adam state, as two TensorFlow
+    optimisers over overlapping variable lists would). ``critic_only``: the critic owns
+    it and the actor updates only its fully connected layers.
+    """
+    critic = named(net.critic, "critic")
+    actor = named(net.acting.actor, "acting.actor")
+    if config.sharing == "none":
+        critic += named(net.critic_trunk, "critic_trunk")
+        actor += named(net.acting.trunk, "acting.trunk")
+    else:
+        critic += named(net.acting.trunk, "acting.trunk")
+        if config.sharing == "co_trained":
+            actor += named(net.acting.trunk, "acting.trunk")
+    return {
+        "critic": Owner("critic", critic, config.critic_lr),
+        "actor": Owner("actor", actor, config.actor_lr),
+    }
+
+
+def dpg_actor_loss(critic_q: torch.Tensor) -> torch.Tensor:
+    """−mean Q(s, μ(s)); its gradient w.r.t. the actor is eq 2.20's ∇_a Q · ∇_θ μ when the
+    critic's view of the state is held constant (see ``DDPGLearner.actor_loss``)."""
+    return -critic_q.mean()
+
+
+class DDPGLearner(LearnerBase):
+    algorithm = "ddpg"
+
+    def __init__(
+        self, config: DDPGConfig, spec: ObsSpec, device: str | torch.device | None = None
+    ) -> None:
+        if spec.sensor_dim != len(config.sensor_scale) and (config.sensor_fusion or not spec.image):
+            raise ConfigError(
+                f"DDPGConfig.sensor_scale: expected {spec.sensor_dim} values (ObsSpec.sensor_dim)"
+                f", got {len(config.sensor_scale)}"
+            )
+        super().__init__(config, spec, device, lambda: DDPGNetworks(config, spec), n_actors=1)
+        self.owners = parameter_owners(self.networks, config)
+
+    # -- the equations ----------------------------------------------------------------
+    def reward(self, tb: TensorBatch) -> torch.Tensor:
+        """The basic task's reward column, or the compound (meta) reward."""
+        if self.config.reward == "meta":
+            return tb.meta_reward
+        return tb.rewards[:, self.config.task_index]
+
+    @torch.no_grad()
+    def td_target(self, tb: TensorBatch) -> torch.Tensor:
+        """y = r + γ·(1 − terminated)·Q'(s', μ'(s')) (eq 2.18), from the target networks."""
+        t = self.targets
+        f_critic = t.critic_features(tb.next_image, tb.next_sensors)
+        f_actor = f_critic if t.shared else t.acting.trunk(tb.next_image, tb.next_sensors)
+        q_next = t.critic(f_critic, t.acting.action(f_actor)).squeeze(1)
+        return bootstrapped_target(self.reward(tb), tb.terminated, self.config.gamma, q_next)
+
+    def critic_loss(
+        self, tb: TensorBatch, y: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """mean (Q(s, a) − y)² + L2 (eq 2.17). Returns (loss, Q(s, a), critic features of s)."""
+        net = self.networks
+        features = net.critic_features(tb.image, tb.sensors)
+        q = net.critic(features, tb.action / self.config.action_max).squeeze(1)
+        loss = (q - y).pow(2).mean()
+        loss = loss + l2_penalty(self.owners["critic"].params, self.config.critic_l2)
+        return loss, q, features
+
+    def actor_loss(self, tb: TensorBatch, critic_features: torch.Tensor) -> torch.Tensor:
+        """Eq 2.20: the gradient reaches the actor through a = μ(s) only.
+
+        The critic's view of the state is a constant here (``critic_features.detach()``):
+        eq 2.20 differentiates Q with respect to the action, not the state, so in the
+        shared variants the actor's gradient reaches the conv part only through the
+        actor's own input.
+        """
+        net = self.networks
+        if self.config.sharing == "critic_only":
+            actor_features = critic_features
+        else:
+            actor_features = net.acting.trunk(tb.image, tb.sensors)
+        q = net.critic(critic_features.detach(), net.acting.action(actor_features)).squeeze(1)
+        loss = dpg_actor_loss(q)
+        return loss + l2_penalty(self.owners["actor"].params, self.config.actor_l2)
+
+    # -- one update ---------------------------------------------------------------------
+    def update(self, batch: Batch) -> dict[str, float]:
+        tb = self._tensors(batch, None, self.config.action_dim)
+        if tb.rewards.shape[1] <= self.config.task_index:
+            raise ConfigError(
+                f"DDPGConfig.task_index: {self.config.task_index} outside the batch's "
+                f"{tb.rewards.shape[1]} rewards"
+            )
+        y = self.td_target(tb)
+        critic_loss, q, features = self.critic_loss(tb, y)
+        self.owners["critic"].step(critic_loss)
+        actor_loss = self.actor_loss(tb, features)
+        self.owners["actor"].step(actor_loss)
+        self._soft_update(self.config.tau)
+        self.update_count += 1
+        return metrics(critic_loss=critic_loss, actor_loss=actor_loss, q_mean=q.mean())
+
+    def exploration(self, env_steps: int) -> Exploration:
+        """DDPG explores with a constant OU σ (Lillicrap et al.)."""
+        return Exploration(sigma=(self.config.ou_sigma,), epsilon=None)

@@ -1,0 +1,50 @@
+"""DQN policy: ε-greedy over the four fixed skills; ``Decision.actor`` is the skill index."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import torch
+
+from agents.common.acting import (
+    Decision,
+    PolicyBase,
+    build_acting,
+    check_epsilon,
+    epsilon_greedy,
+)
+from agents.common.spec import ObsSpec
+from agents.dqn.config import FIXED_ACTIONS, DQNConfig
+from agents.dqn.networks import DQNActing
+
+
+class DQNPolicy(PolicyBase):
+    def __init__(
+        self, config: DQNConfig, spec: ObsSpec, device: str | torch.device | None = "cpu"
+    ) -> None:
+        network = build_acting(lambda: DQNActing(config, spec), config.seed)
+        super().__init__(spec, network, device, config.seed)
+        self.config = config
+        self.n_actors = len(FIXED_ACTIONS)
+        self.epsilon = config.epsilon_start
+
+    def begin_episode(self) -> None:
+        """Nothing to reset: DQN's exploration has no state."""
+
+    def set_exploration(
+        self, sigma: Sequence[float] | None = None, epsilon: float | None = None
+    ) -> None:
+        """Set ε; ``sigma`` (OU noise) does not apply to DQN and is ignored."""
+        if epsilon is not None:
+            self.epsilon = check_epsilon(epsilon)
+
+    @torch.inference_mode()
+    def act(self, obs: Mapping[str, Any], *, explore: bool, actor: int | None = None) -> Decision:
+        """The greedy (or ε-greedy) skill, or the forced skill ``actor``."""
+        self._check_actor(actor)
+        image, sensors = self._obs(obs)
+        if actor is None:
+            q = self.network(image, sensors)[0].cpu().numpy()
+            actor = epsilon_greedy(q, self.epsilon if explore else 0.0, self.rng)
+        return Decision(action=FIXED_ACTIONS[actor].copy(), actor=actor)

@@ -1,0 +1,93 @@
+"""h-DDPG settings; defaults are Table 5-1 and the networks of §5.5."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from agents.common import checks
+from agents.common.spec import THESIS_ACTION_MAX
+
+
+@dataclass(frozen=True)
+class HDDPGConfig:
+    """Table 5-1: meta lr 0.0025, γ_m 0.99, basic lr 0.001, γ_b 0.9, actors lr 0.0001,
+    l2 0.01, M 64, σ_init 0.12, σ_min 0.021, ε 1 → 0.1, S_max 50, E_max 5000, φ 0.001.
+
+    The reward values of Table 5-1 (r_b = 1, meta reward 10) belong to the environment,
+    which writes them into ``rewards`` and ``meta_reward``; they are not learner settings.
+    """
+
+    n_actors: int = 4
+    conv_channels: tuple[int, int, int] = (32, 64, 64)
+    mlpconv_perceptrons: int = 2
+    basic_mlpconv_input: Literal["conv3", "conv2"] = "conv3"
+    basic_mlpconv_kernel: int = 3
+    pooling: Literal["avg", "max"] = "avg"
+    meta_hidden: tuple[int, ...] = (512, 256)
+    basic_critic_hidden: tuple[int, ...] = (300, 300)
+    basic_action_layer: int = 1
+    actor_hidden: tuple[int, ...] = (200, 150)
+    meta_lr: float = 0.0025
+    meta_gamma: float = 0.99
+    basic_lr: float = 0.001
+    basic_gamma: float = 0.9
+    actor_lr: float = 0.0001
+    actor_lr_annealing: bool = True
+    actor_lr_min: float = 0.00001
+    meta_l2: float = 0.01
+    basic_l2: float = 0.01
+    actor_l2: float = 0.0
+    tau: float = 0.001
+    batch_size: int = 64
+    balanced: bool = True
+    ou_sigma_init: float = 0.12
+    ou_sigma_min: float = 0.021
+    ou_theta: float = 0.15
+    ou_mu: float = 0.0
+    ou_dt: float = 1.0
+    noise_units: Literal["normalized", "thesis"] = "normalized"
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.1
+    epsilon_anneal_steps: int = 100_000
+    action_dim: int = 2
+    action_max: float = THESIS_ACTION_MAX
+    sensor_scale: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 5.0, 5.0)
+    max_episodes: int = 5000
+    max_episode_steps: int = 50
+    replay_capacity: int = 1_000_000
+    learning_starts: int = 1_000
+    updates_per_step: float = 1.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        checks.positive(self, "n_actors", "meta_lr", "basic_lr", "actor_lr", "actor_lr_min")
+        checks.positive(self, "tau", "batch_size", "action_dim", "action_max", "updates_per_step")
+        checks.positive(self, "max_episodes", "max_episode_steps", "replay_capacity")
+        checks.positive(self, "basic_mlpconv_kernel")
+        checks.non_negative(self, "meta_l2", "basic_l2", "actor_l2", "ou_theta", "ou_dt")
+        checks.non_negative(self, "ou_sigma_init", "ou_sigma_min", "epsilon_anneal_steps")
+        checks.non_negative(self, "learning_starts", "mlpconv_perceptrons")
+        checks.unit_interval(self, "meta_gamma", "basic_gamma", "tau")
+        checks.unit_interval(self, "epsilon_start", "epsilon_end")
+        checks.layer_sizes(self, "meta_hidden", "basic_critic_hidden", "actor_hidden")
+        checks.layer_sizes(self, "conv_channels")
+        checks.require(
+            0 <= self.basic_action_layer < len(self.basic_critic_hidden),
+            "HDDPGConfig.basic_action_layer",
+            f"an index into basic_critic_hidden (0..{len(self.basic_critic_hidden) - 1})",
+            self.basic_action_layer,
+        )
+        size = 4 if self.basic_mlpconv_input == "conv3" else 6
+        checks.require(
+            self.basic_mlpconv_kernel <= size,
+            "HDDPGConfig.basic_mlpconv_kernel",
+            f"<= {size} (the {self.basic_mlpconv_input} maps are {size}×{size})",
+            self.basic_mlpconv_kernel,
+        )
+        checks.require(
+            all(s > 0 for s in self.sensor_scale),
+            "HDDPGConfig.sensor_scale",
+            "positive scales",
+            self.sensor_scale,
+        )

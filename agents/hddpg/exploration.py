@@ -1,0 +1,35 @@
+"""h-DDPG's exploration and annealing schedules (§5.2, §5.3.3) — each in one place.
+
+- OU intensity per actor from its latest test score, eq 5.3:
+  σ_g ← max{σ_min, (1 − p_g)·σ_init}.
+- ε of the meta critic's ε-greedy choice, annealed 1 → 0.1 (Table 5-1). The thesis
+  gives no schedule; we anneal linearly in environment steps over
+  ``epsilon_anneal_steps`` (100 000 by default ≈ 40 % of the 5000 × 50 step budget,
+  in the style of DQN's linear schedule) and hold 0.1 afterwards.
+- Actor learning rate, "decreased as the performance of the actors improves" (§5.2).
+  The thesis gives no schedule; we use the form of eq 5.3:
+  μ_g ← max{μ_min, (1 − p_g)·μ_π} with μ_π = 1e-4 and μ_min = 1e-5.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from agents.common.schedules import linear_anneal, performance_annealed
+
+
+def ou_sigma(p: Sequence[float] | np.ndarray, sigma_init: float, sigma_min: float) -> np.ndarray:
+    """Eq 5.3: σ_g = max{σ_min, (1 − p_g)·σ_init} for each actor's latest test score p_g."""
+    return performance_annealed(p, sigma_init, sigma_min)
+
+
+def epsilon(env_steps: int, start: float, end: float, anneal_steps: int) -> float:
+    """ε after ``env_steps`` environment steps: linear from ``start`` to ``end``, then flat."""
+    return linear_anneal(env_steps, start, end, anneal_steps)
+
+
+def actor_learning_rate(p: Sequence[float] | np.ndarray, base: float, minimum: float) -> np.ndarray:
+    """Per-actor learning rate max{μ_min, (1 − p_g)·μ_π} (our schedule for §5.2's annealing)."""
+    return performance_annealed(p, base, minimum)

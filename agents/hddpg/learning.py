@@ -1,0 +1,184 @@
+"""h-DDPG learner (thesis §5.2-§5.3, Algorithm 5.1), line by line.
+
+One update on a (balanced, §5.3.2) minibatch, in the order of hierarchy priority the
+text of §5.2 gives — basic level first, then the meta critic (Algorithm 5.1's box
+lists the meta update first; we follow the text and the issue):
+
+1. targets  g* = update_count mod G, one target actor chosen in turn       (§5.3.2)
+            y_b,g = r_b,g + γ_b·(1 − terminated)·Q'_b,g(s', π'_{g*}(s'))   (eq 4.2)
+            y_m   = r_m + γ_m·(1 − terminated)·max_g Q'_m(s', g)             (eq 5.2)
+2. basic critic  minimise mean Σ_g (Q_b,g(s, a) − y_b,g)² + L2              (eq 4.1)
+3. actors   each actor g ascends ∇_a Q_b,g(s, a)|_{a=π_g(s)} · ∇ π_g(s)    (eq 4.3)
+4. meta critic   minimise mean (Q_m(s, g_t) − y_m)² + L2, g_t = the actor that
+            acted                                                           (eq 5.1)
+5. all targets   θ' ← (1 − φ)·θ' + φ·θ                                      (eq 4.4)
+
+Who updates what (§5.2), decided in ``parameter_owners``: the shared (traditional)
+conv layers by the meta critic only; the basic critic's mlpconv by the basic critic
+and by the actors (the actors' gradient reaches it through their input features, the
+only path eq 4.3 has). The shared maps are computed once per update — the basic level
+does not change them — and the mlpconv features are recomputed for the actors after
+the basic critic's step, so every gradient is taken at the current weights.
+
+One target copy of the whole model is soft-updated: the target shared conv serves the
+target meta critic, target basic critic and target actors alike.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from agents.common.batch import Batch, TensorBatch
+from agents.common.learning import Exploration, LearnerBase, metrics, named
+from agents.common.optim import Owner, l2_penalty
+from agents.common.spec import ObsSpec
+from agents.common.targets import bootstrapped_target
+from agents.hddpg.config import HDDPGConfig
+from agents.hddpg.exploration import actor_learning_rate, epsilon, ou_sigma
+from agents.hddpg.networks import HDDPGNetworks
+from hddpg.errors import ConfigError
+
+
+def parameter_owners(net: HDDPGNetworks, config: HDDPGConfig) -> dict[str, Owner]:
+    """Which optimiser updates which layers — the one place this is decided (§5.2).
+
+    "All traditional convolutional layers will be updated by the meta critic and fixed
+    when updating other networks. The mlpconv layer will be updated by the basic critic
+    and actor networks." The mlpconv therefore sits in two optimisers (each with its own
+    Adam state, as two TensorFlow optimisers over overlapping variable lists would).
+    """
+    a = net.acting
+    mlpconv = named(a.basic_mlpconv, "acting.basic_mlpconv") if a.basic_mlpconv else []
+    shared = named(a.shared_conv, "acting.shared_conv") if a.shared_conv else []
+    actors = named(a.actors, "acting.actors")
+    return {
+        "basic_critic": Owner(
+            "basic_critic", named(net.basic_critic, "basic_critic") + mlpconv, config.basic_lr
+        ),
+        "actors": Owner(
+            "actors", actors + mlpconv, config.actor_lr, grouped=[n for n, _ in actors]
+        ),
+        "meta_critic": Owner(
+            "meta_critic", named(a.meta_critic, "acting.meta_critic") + shared, config.meta_lr
+        ),
+    }
+
+
+class HDDPGLearner(LearnerBase):
+    algorithm = "hddpg"
+
+    def __init__(
+        self, config: HDDPGConfig, spec: ObsSpec, device: str | torch.device | None = None
+    ) -> None:
+        if spec.sensor_dim != len(config.sensor_scale):
+            raise ConfigError(
+                f"HDDPGConfig.sensor_scale: expected {spec.sensor_dim} values, "
+                f"got {len(config.sensor_scale)}"
+            )
+        super().__init__(config, spec, device, lambda: HDDPGNetworks(config, spec), config.n_actors)
+        self.owners = parameter_owners(self.networks, config)
+        self.actor_lr_scale: torch.Tensor | None = None
+
+    # -- the equations ----------------------------------------------------------------
+    def target_actor(self) -> int:
+        """g*: the target actor of this training iteration, chosen in turn (§5.3.2)."""
+        return self.update_count % self.n_actors
+
+    @torch.no_grad()
+    def td_targets(self, tb: TensorBatch) -> tuple[torch.Tensor, torch.Tensor]:
+        """(y_m (B,) of eq 5.2, y_b (B, G) of eq 4.2), from the target networks."""
+        t = self.targets
+        maps = t.acting.shared_maps(tb.next_image)
+        q_meta = t.acting.meta_q(maps, tb.next_sensors)
+        y_meta = bootstrapped_target(
+            tb.meta_reward, tb.terminated, self.config.meta_gamma, q_meta.max(dim=1).values
+        )
+        features = t.acting.basic_features(maps, tb.next_sensors)
+        q_basic = t.basic_critic(features, t.acting.action(self.target_actor(), features))
+        y_basic = bootstrapped_target(tb.rewards, tb.terminated, self.config.basic_gamma, q_basic)
+        return y_meta, y_basic
+
+    def basic_critic_loss(
+        self, tb: TensorBatch, maps: list[torch.Tensor], y_basic: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """mean_batch Σ_g (Q_b,g(s, a) − y_b,g)² + L2 (eq 4.1). Returns (loss, Q_b (B, G))."""
+        net = self.networks
+        features = net.acting.basic_features(maps, tb.sensors)
+        q = net.basic_critic(features, tb.action / self.config.action_max)
+        loss = (q - y_basic).pow(2).sum(dim=1).mean()
+        loss = loss + l2_penalty(self.owners["basic_critic"].params, self.config.basic_l2)
+        return loss, q
+
+    def actor_losses(self, tb: TensorBatch, maps: list[torch.Tensor]) -> torch.Tensor:
+        """Per-actor losses −mean_batch Q_b,g(s, π_g(s)) (eq 4.3): (G,).
+
+        The basic critic sees the state as a constant (eq 4.3 differentiates with
+        respect to the action only); the actors' own input features are live, which is
+        how their gradient reaches the mlpconv (§5.2).
+        """
+        net = self.networks
+        features = net.acting.basic_features(maps, tb.sensors)
+        q = net.basic_critic.per_head(features.detach(), net.acting.all_actions(features))
+        return -q.mean(dim=1)
+
+    def meta_critic_loss(
+        self, tb: TensorBatch, maps: list[torch.Tensor], y_meta: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """mean (Q_m(s, g_t) − y_m)² + L2 (eq 5.1), g_t the actor that chose a_t."""
+        q_all = self.networks.acting.meta_q(maps, tb.sensors)
+        q = q_all.gather(1, tb.actor.unsqueeze(1)).squeeze(1)
+        loss = (q - y_meta).pow(2).mean()
+        loss = loss + l2_penalty(self.owners["meta_critic"].params, self.config.meta_l2)
+        return loss, q
+
+    # -- one update ---------------------------------------------------------------------
+    def update(self, batch: Batch) -> dict[str, float]:
+        tb = self._tensors(batch, self.n_actors, self.config.action_dim)
+        if bool((tb.actor < 0).any()) or bool((tb.actor >= self.n_actors).any()):
+            raise ConfigError(f"batch.actor: expected actor ids in 0..{self.n_actors - 1}")
+        y_meta, y_basic = self.td_targets(tb)
+        maps = self.networks.acting.shared_maps(tb.image)
+        basic_loss, q_basic = self.basic_critic_loss(tb, maps, y_basic)
+        self.owners["basic_critic"].step(basic_loss)
+        per_actor = self.actor_losses(tb, maps)
+        actor_loss = per_actor.sum() + l2_penalty(
+            self.owners["actors"].params, self.config.actor_l2
+        )
+        self.owners["actors"].step(actor_loss, scale=self.actor_lr_scale)
+        meta_loss, q_meta = self.meta_critic_loss(tb, maps, y_meta)
+        self.owners["meta_critic"].step(meta_loss)
+        self._soft_update(self.config.tau)
+        self.update_count += 1
+        q_heads = q_basic.detach().mean(dim=0)
+        return metrics(
+            basic_critic_loss=basic_loss,
+            actor_loss=actor_loss,
+            meta_critic_loss=meta_loss,
+            meta_q_mean=q_meta.mean(),
+            q_mean=q_heads.mean(),
+            **{f"q_mean_{g}": q_heads[g] for g in range(self.n_actors)},
+        )
+
+    def _on_test_performance(self) -> None:
+        """§5.2: anneal each actor's learning rate as its test performance improves."""
+        if not self.config.actor_lr_annealing:
+            return
+        lr = actor_learning_rate(
+            self.test_performance, self.config.actor_lr, self.config.actor_lr_min
+        )
+        self.actor_lr_scale = torch.tensor(
+            lr / self.config.actor_lr, dtype=torch.float32, device=self.device
+        )
+
+    def actor_learning_rates(self) -> list[float]:
+        """The learning rate each actor currently steps with."""
+        if self.actor_lr_scale is None:
+            return [self.config.actor_lr] * self.n_actors
+        return (self.actor_lr_scale * self.config.actor_lr).tolist()
+
+    def exploration(self, env_steps: int) -> Exploration:
+        """σ_g from eq 5.3 on the latest test scores, ε from the linear schedule."""
+        c = self.config
+        sigma = ou_sigma(self.test_performance, c.ou_sigma_init, c.ou_sigma_min)
+        eps = epsilon(env_steps, c.epsilon_start, c.epsilon_end, c.epsilon_anneal_steps)
+        return Exploration(sigma=tuple(float(s) for s in sigma), epsilon=eps)

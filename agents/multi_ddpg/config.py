@@ -1,0 +1,72 @@
+"""multi-DDPG settings; defaults are Table 4-1 and the networks of §4.4."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from agents.common import checks
+from agents.common.spec import THESIS_ACTION_MAX
+
+
+@dataclass(frozen=True)
+class MultiDDPGConfig:
+    """G actors (one per basic task, in the env's ``task_names`` order) and one critic.
+
+    Table 4-1: critic lr 0.001, γ 0.9, actors lr 0.0001, l2 0.01, M 64, OU σ 0.12,
+    E_max 5000, S_max 100, φ 0.001. OU θ is Lillicrap's 0.15 (the thesis gives none).
+    """
+
+    n_actors: int = 3
+    conv_channels: tuple[int, int, int] = (32, 64, 64)
+    mlpconv_perceptrons: int = 2
+    pooling: Literal["avg", "max"] = "avg"
+    sensor_fusion: bool = True
+    critic_hidden: tuple[int, ...] = (400, 300)
+    actor_hidden: tuple[int, ...] = (300, 200)
+    critic_action_layer: int = 1
+    critic_lr: float = 1e-3
+    actor_lr: float = 1e-4
+    critic_l2: float = 0.01
+    actor_l2: float = 0.0
+    gamma: float = 0.9
+    tau: float = 0.001
+    batch_size: int = 64
+    balanced: bool = False
+    actor_lr_annealing: bool = False
+    actor_lr_min: float = 1e-5
+    ou_theta: float = 0.15
+    ou_sigma: float = 0.12
+    ou_mu: float = 0.0
+    ou_dt: float = 1.0
+    noise_units: Literal["normalized", "thesis"] = "normalized"
+    action_dim: int = 2
+    action_max: float = THESIS_ACTION_MAX
+    sensor_scale: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 5.0, 5.0)
+    max_episodes: int = 5000
+    max_episode_steps: int = 100
+    replay_capacity: int = 1_000_000
+    learning_starts: int = 1_000
+    updates_per_step: float = 1.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        checks.positive(self, "n_actors", "critic_lr", "actor_lr", "tau", "batch_size")
+        checks.positive(self, "action_dim", "action_max", "updates_per_step", "replay_capacity")
+        checks.positive(self, "max_episodes", "max_episode_steps", "actor_lr_min")
+        checks.non_negative(self, "critic_l2", "actor_l2", "ou_theta", "ou_sigma", "ou_dt")
+        checks.non_negative(self, "learning_starts", "mlpconv_perceptrons")
+        checks.unit_interval(self, "gamma", "tau")
+        checks.layer_sizes(self, "critic_hidden", "actor_hidden", "conv_channels")
+        checks.require(
+            0 <= self.critic_action_layer < len(self.critic_hidden),
+            "MultiDDPGConfig.critic_action_layer",
+            f"an index into critic_hidden (0..{len(self.critic_hidden) - 1})",
+            self.critic_action_layer,
+        )
+        checks.require(
+            all(s > 0 for s in self.sensor_scale),
+            "MultiDDPGConfig.sensor_scale",
+            "positive scales",
+            self.sensor_scale,
+        )
