@@ -56,14 +56,19 @@ WHEEL_ROLLING_FRICTION = 0.0
 CHASSIS_LATERAL_FRICTION = 0.5
 MOTOR_MAX_TORQUE_NM = 10.0
 
-# --- sensor mounts, in the base frame (origin at axle height, x forward, y left) ----------
-CAMERA_POSITION_M = (BODY_LENGTH_M / 2 + 0.005, 0.0, 0.16 - WHEEL_RADIUS_M)
+# --- sensor mounts ------------------------------------------------------------------------
+# pybullet reports a base's pose at its centre of mass, so mounts are given in that frame
+# (x forward, y left, z up, origin at the chassis COM, CHASSIS_COM_HEIGHT_M above the floor).
+CAMERA_HEIGHT_M = 0.2
+CAMERA_POSITION_M = (BODY_LENGTH_M / 2 + 0.005, 0.0, CAMERA_HEIGHT_M - CHASSIS_COM_HEIGHT_M)
 CAMERA_FOV_DEG = 60.0
-RANGE_SENSOR_POSITION_M = (0.0, 0.0, BODY_HEIGHT_M + 0.03 - WHEEL_RADIUS_M)
+RANGE_SENSOR_HEIGHT_M = BODY_HEIGHT_M + 0.03
+RANGE_SENSOR_POSITION_M = (0.0, 0.0, RANGE_SENSOR_HEIGHT_M - CHASSIS_COM_HEIGHT_M)
 
 WHEEL_NAMES = ("front_left", "rear_left", "front_right", "rear_right")
-BASE_HEIGHT_M = WHEEL_RADIUS_M
-"""Height of the base frame above the floor when the robot stands on its wheels."""
+BASE_HEIGHT_M = CHASSIS_COM_HEIGHT_M
+"""Height above the floor of the base pose pybullet reports (the chassis' centre of mass)
+when the robot stands on its wheels."""
 
 
 def _box_inertia(mass: float, size: tuple[float, float, float]) -> tuple[float, float, float]:

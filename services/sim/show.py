@@ -117,10 +117,9 @@ class _Loaded:
             raise ConfigError("--weights needs --algorithm")
         try:
             from agents.registry import ALGORITHMS
-
-            from agents.common.spec import ObsSpec
         except ImportError as e:
             raise ConfigError(f"--weights: the agents library is not available ({e})") from None
+        from agents.common.spec import ObsSpec
         from hddpg.config import from_mapping, load_toml
 
         if args.algorithm not in ALGORITHMS:
