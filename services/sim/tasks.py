@@ -23,7 +23,7 @@ turned left). The incompetent actor's task (§4.6) is a random 0/1 with no meani
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,139 +61,56 @@ def measure_motion(before: Pose2D, after: Pose2D, duration_s: float) -> Motion:
     return Motion(along / duration_s, math.degrees(dyaw) / duration_s)
 
 
-def _straight(m: Motion) -> bool:
-    return abs(m.yaw_rate_dps) < STRAIGHT_DPS
-
-
-def _forward(m: Motion) -> bool:
-    return m.speed_mps > MOVING_MPS
-
-
-def _backward(m: Motion) -> bool:
-    return m.speed_mps < -MOVING_MPS
-
-
-def _slow_turn(rate_dps: float) -> bool:
-    return STRAIGHT_DPS < rate_dps < FAST_TURN_DPS
+INF = math.inf
+ANY = (-INF, INF)
+STRAIGHT = (-STRAIGHT_DPS, STRAIGHT_DPS)
+FORWARD = (MOVING_MPS, INF)
+BACKWARD = (-INF, -MOVING_MPS)
 
 
 @dataclass(frozen=True)
 class Task:
-    """A basic task: its name, when a step achieves it, and a fixed action (thesis units
-    [left, right]) that achieves it on the calibrated robot, as in Fig 4.4."""
+    """A basic task: a step achieves it when its speed and yaw rate both lie strictly
+    inside the task's open intervals; ``ideal_action`` (thesis units [left, right])
+    achieves it on the calibrated robot, as in Fig 4.4."""
 
     name: str
-    achieved: Callable[[Motion], bool]
+    speed_mps: tuple[float, float]
+    yaw_rate_dps: tuple[float, float]
     ideal_action: tuple[float, float]
     doc: str
 
+    def achieved(self, m: Motion) -> bool:
+        (s0, s1), (y0, y1) = self.speed_mps, self.yaw_rate_dps
+        return s0 < m.speed_mps < s1 and y0 < m.yaw_rate_dps < y1
 
+
+_S, _F = STRAIGHT_DPS, FAST_TURN_DPS  # short names for the table
 _TASK_LIST = [
-    # §3.6 three tasks
-    Task("straight", lambda m: _forward(m) and _straight(m), (1.18, 1.18), "go straight ahead"),
-    # left / right are also two of h-DDPG's four skills (§5.5)
-    Task("left", lambda m: m.yaw_rate_dps > STRAIGHT_DPS, (-0.29, 0.89), "turn left"),
-    Task("right", lambda m: m.yaw_rate_dps < -STRAIGHT_DPS, (0.89, -0.29), "turn right"),
+    # §3.6 three tasks; left / right are also two of h-DDPG's four skills (§5.5)
+    Task("straight", FORWARD, STRAIGHT, (1.18, 1.18), "go straight ahead"),
+    Task("left", ANY, (_S, INF), (-0.29, 0.89), "turn left"),
+    Task("right", ANY, (-INF, -_S), (0.89, -0.29), "turn right"),
     # §4.5 six tasks (forward / backward are also h-DDPG skills)
-    Task("forward", lambda m: _forward(m) and _straight(m), (1.18, 1.18), "go forward"),
-    Task("backward", lambda m: _backward(m) and _straight(m), (-1.18, -1.18), "go backward"),
-    Task(
-        "forward_left",
-        lambda m: _forward(m) and m.yaw_rate_dps > STRAIGHT_DPS,
-        (0.6, 1.2),
-        "move forward bending left",
-    ),
-    Task(
-        "forward_right",
-        lambda m: _forward(m) and m.yaw_rate_dps < -STRAIGHT_DPS,
-        (1.2, 0.6),
-        "move forward bending right",
-    ),
-    Task(
-        "reverse_left",
-        lambda m: _backward(m) and m.yaw_rate_dps < -STRAIGHT_DPS,
-        (-0.6, -1.2),
-        "reverse, rear swinging left",
-    ),
-    Task(
-        "reverse_right",
-        lambda m: _backward(m) and m.yaw_rate_dps > STRAIGHT_DPS,
-        (-1.2, -0.6),
-        "reverse, rear swinging right",
-    ),
+    Task("forward", FORWARD, STRAIGHT, (1.18, 1.18), "go forward"),
+    Task("backward", BACKWARD, STRAIGHT, (-1.18, -1.18), "go backward"),
+    Task("forward_left", FORWARD, (_S, INF), (0.6, 1.2), "move forward bending left"),
+    Task("forward_right", FORWARD, (-INF, -_S), (1.2, 0.6), "move forward bending right"),
+    Task("reverse_left", BACKWARD, (-INF, -_S), (-0.6, -1.2), "reverse, rear swinging left"),
+    Task("reverse_right", BACKWARD, (_S, INF), (-1.2, -0.6), "reverse, rear swinging right"),
     # §3.7 twelve tasks
-    Task(
-        "forward_fast",
-        lambda m: m.speed_mps > FAST_MPS and _straight(m),
-        (1.5, 1.5),
-        "go forward faster than 0.22 m/s",
-    ),
-    Task(
-        "forward_slow",
-        lambda m: MOVING_MPS < m.speed_mps < SLOW_MPS and _straight(m),
-        (0.5, 0.5),
-        "go forward slower than 0.18 m/s",
-    ),
-    Task(
-        "backward_fast",
-        lambda m: m.speed_mps < -FAST_MPS and _straight(m),
-        (-1.5, -1.5),
-        "go backward faster than 0.22 m/s",
-    ),
-    Task(
-        "backward_slow",
-        lambda m: -SLOW_MPS < m.speed_mps < -MOVING_MPS and _straight(m),
-        (-0.5, -0.5),
-        "go backward slower than 0.18 m/s",
-    ),
-    Task(
-        "forward_left_slow",
-        lambda m: _forward(m) and _slow_turn(m.yaw_rate_dps),
-        (0.6, 1.2),
-        "forward-left, turning slower than 25 °/s",
-    ),
-    Task(
-        "forward_left_fast",
-        lambda m: _forward(m) and m.yaw_rate_dps > FAST_TURN_DPS,
-        (0.2, 1.8),
-        "forward-left, turning faster than 25 °/s",
-    ),
-    Task(
-        "forward_right_slow",
-        lambda m: _forward(m) and _slow_turn(-m.yaw_rate_dps),
-        (1.2, 0.6),
-        "forward-right, turning slower than 25 °/s",
-    ),
-    Task(
-        "forward_right_fast",
-        lambda m: _forward(m) and m.yaw_rate_dps < -FAST_TURN_DPS,
-        (1.8, 0.2),
-        "forward-right, turning faster than 25 °/s",
-    ),
-    Task(
-        "reverse_left_slow",
-        lambda m: _backward(m) and _slow_turn(-m.yaw_rate_dps),
-        (-0.6, -1.2),
-        "reverse-left, turning slower than 25 °/s",
-    ),
-    Task(
-        "reverse_left_fast",
-        lambda m: _backward(m) and m.yaw_rate_dps < -FAST_TURN_DPS,
-        (-0.2, -1.8),
-        "reverse-left, turning faster than 25 °/s",
-    ),
-    Task(
-        "reverse_right_slow",
-        lambda m: _backward(m) and _slow_turn(m.yaw_rate_dps),
-        (-1.2, -0.6),
-        "reverse-right, turning slower than 25 °/s",
-    ),
-    Task(
-        "reverse_right_fast",
-        lambda m: _backward(m) and m.yaw_rate_dps > FAST_TURN_DPS,
-        (-1.8, -0.2),
-        "reverse-right, turning faster than 25 °/s",
-    ),
+    Task("forward_fast", (FAST_MPS, INF), STRAIGHT, (1.5, 1.5), "forward faster than 0.22 m/s"),
+    Task("forward_slow", (MOVING_MPS, SLOW_MPS), STRAIGHT, (0.5, 0.5), "forward under 0.18 m/s"),
+    Task("backward_fast", (-INF, -FAST_MPS), STRAIGHT, (-1.5, -1.5), "back faster than 0.22 m/s"),
+    Task("backward_slow", (-SLOW_MPS, -MOVING_MPS), STRAIGHT, (-0.5, -0.5), "back under 0.18 m/s"),
+    Task("forward_left_slow", FORWARD, (_S, _F), (0.6, 1.2), "forward-left under 25 °/s"),
+    Task("forward_left_fast", FORWARD, (_F, INF), (0.2, 1.8), "forward-left over 25 °/s"),
+    Task("forward_right_slow", FORWARD, (-_F, -_S), (1.2, 0.6), "forward-right under 25 °/s"),
+    Task("forward_right_fast", FORWARD, (-INF, -_F), (1.8, 0.2), "forward-right over 25 °/s"),
+    Task("reverse_left_slow", BACKWARD, (-_F, -_S), (-0.6, -1.2), "reverse-left under 25 °/s"),
+    Task("reverse_left_fast", BACKWARD, (-INF, -_F), (-0.2, -1.8), "reverse-left over 25 °/s"),
+    Task("reverse_right_slow", BACKWARD, (_S, _F), (-1.2, -0.6), "reverse-right under 25 °/s"),
+    Task("reverse_right_fast", BACKWARD, (_F, INF), (-1.8, -0.2), "reverse-right over 25 °/s"),
 ]
 TASKS: dict[str, Task] = {t.name: t for t in _TASK_LIST}
 
