@@ -1,0 +1,189 @@
+"""h-DDPG (§5.1-§5.3): eq 5.1-5.3, who updates which layer, update order, ε-greedy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from numpy_nets import critic, grouped_actor, mlp, scaled_sensors
+
+from agents.common.acting import epsilon_greedy
+from agents.common.spec import ObsSpec
+from agents.hddpg.acting import HDDPGPolicy
+from agents.hddpg.config import HDDPGConfig
+from agents.hddpg.exploration import actor_learning_rate, epsilon, ou_sigma
+from agents.hddpg.learning import HDDPGLearner
+
+IMAGE = ObsSpec(frame_stack=4, image=True)
+SENSORS = ObsSpec(frame_stack=4, image=False)
+
+
+def test_meta_target_of_eq_5_2_and_basic_target_of_eq_4_2_by_hand(make_batch):
+    rng = np.random.default_rng(0)
+    config = HDDPGConfig(batch_size=6)
+    learner = HDDPGLearner(config, SENSORS, device="cpu")
+    learner.update(make_batch(SENSORS, 4, 8, rng))
+    terminated = np.array([False, True, False, True, False, False])
+    truncated = np.array([True, False, False, False, True, False])
+    batch = make_batch(SENSORS, 4, 6, rng, terminated=terminated, truncated=truncated)
+    y_meta, y_basic = learner.td_targets(batch.to_tensors(learner.device))
+
+    t = learner.targets
+    f = scaled_sensors(batch.next_sensors, config.sensor_scale)
+    max_q = mlp(f, t.acting.meta_critic).max(axis=1)
+    alive = (~terminated).astype(np.float64)
+    np.testing.assert_allclose(
+        y_meta.numpy(), batch.meta_reward + 0.99 * alive * max_q, rtol=1e-5, atol=1e-5
+    )
+    g_star = learner.target_actor()
+    assert g_star == 1
+    q_basic = critic(f, grouped_actor(f, g_star, t.acting.actors), t.basic_critic)
+    np.testing.assert_allclose(
+        y_basic.numpy(), batch.rewards + 0.9 * alive[:, None] * q_basic, rtol=1e-5, atol=1e-6
+    )
+
+
+def test_meta_loss_of_eq_5_1_uses_the_q_value_of_the_actor_that_acted(make_batch):
+    rng = np.random.default_rng(0)
+    learner = HDDPGLearner(HDDPGConfig(meta_l2=0.0), SENSORS, device="cpu")
+    tb = make_batch(SENSORS, 4, 10, rng).to_tensors(learner.device)
+    y_meta, _ = learner.td_targets(tb)
+    maps = learner.networks.acting.shared_maps(tb.image)
+    loss, q = learner.meta_critic_loss(tb, maps, y_meta)
+    q_all = learner.networks.acting.meta_q(maps, tb.sensors)
+    torch.testing.assert_close(q, q_all[torch.arange(10), tb.actor])
+    torch.testing.assert_close(loss, ((q - y_meta) ** 2).mean())
+
+
+def test_ownership_follows_section_5_2():
+    learner = HDDPGLearner(HDDPGConfig(), IMAGE, device="cpu")
+    for name, owners in learner.ownership().items():
+        if name.startswith(("acting.shared_conv.", "acting.meta_critic.")):
+            assert owners == ["meta_critic"], name
+        elif name.startswith("acting.basic_mlpconv."):
+            assert owners == ["basic_critic", "actors"], name
+        elif name.startswith("basic_critic."):
+            assert owners == ["basic_critic"], name
+        else:
+            assert name.startswith("acting.actors.") and owners == ["actors"], name
+
+
+def test_update_gradients_reach_shared_conv_from_meta_only_and_mlpconv_from_basic_level_only(
+    make_batch,
+):
+    """Autograd's own record of one update: which parameters get a gradient, how often,
+    and in which order (basic critic, then actors, then the meta critic)."""
+    rng = np.random.default_rng(0)
+    learner = HDDPGLearner(HDDPGConfig(batch_size=8), IMAGE, device="cpu")
+    seen: list[str] = []
+    handles = [
+        p.register_hook(lambda g, n=name: seen.append(n))
+        for name, p in learner.networks.named_parameters()
+    ]
+    learner.update(make_batch(IMAGE, 4, 8, rng))
+    for h in handles:
+        h.remove()
+    counts = {n: seen.count(n) for n, _ in learner.networks.named_parameters()}
+    for name, count in counts.items():
+        expected = 2 if name.startswith("acting.basic_mlpconv.") else 1
+        assert count == expected, name
+    first_meta = min(i for i, n in enumerate(seen) if n.startswith("acting.meta_critic."))
+    last_basic = max(
+        i for i, n in enumerate(seen) if n.startswith(("basic_critic.", "acting.actors."))
+    )
+    assert last_basic < first_meta, "the basic level updates before the meta critic"
+    shared = [i for i, n in enumerate(seen) if n.startswith("acting.shared_conv.")]
+    assert min(shared) > last_basic, "only the meta critic's step differentiates the shared conv"
+
+
+@pytest.mark.parametrize(
+    ("frozen", "moves", "stays"),
+    [
+        ({"meta_lr": 1e-12}, "acting.basic_mlpconv.", "acting.shared_conv."),
+        ({"basic_lr": 1e-12, "actor_lr": 1e-12}, "acting.shared_conv.", "acting.basic_mlpconv."),
+    ],
+)
+def test_freezing_an_optimiser_freezes_exactly_the_layers_it_owns(frozen, moves, stays, make_batch):
+    rng = np.random.default_rng(0)
+    learner = HDDPGLearner(HDDPGConfig(batch_size=8, **frozen), IMAGE, device="cpu")
+    before = {n: p.detach().clone() for n, p in learner.networks.named_parameters()}
+    learner.update(make_batch(IMAGE, 4, 8, rng))
+    for n, p in learner.networks.named_parameters():
+        delta = float((p.detach() - before[n]).abs().max())
+        if n.startswith(stays):
+            assert delta < 1e-9, n
+        elif n.startswith(moves):
+            assert delta > 1e-6, n
+
+
+def test_actor_gradient_reaches_the_basic_mlpconv_through_the_actor_input(make_batch):
+    rng = np.random.default_rng(0)
+    learner = HDDPGLearner(HDDPGConfig(), IMAGE, device="cpu")
+    tb = make_batch(IMAGE, 4, 4, rng).to_tensors(learner.device)
+    maps = learner.networks.acting.shared_maps(tb.image)
+    mlpconv = list(learner.networks.acting.basic_mlpconv.parameters())
+    grads = torch.autograd.grad(learner.actor_losses(tb, maps).sum(), mlpconv)
+    assert all(float(g.abs().sum()) > 0 for g in grads)
+
+
+def test_eq_5_3_anneals_ou_sigma_per_actor_from_test_performance():
+    p = [0.0, 0.5, 0.85, 0.9, 1.0, 1.3, -0.2]
+    np.testing.assert_allclose(
+        ou_sigma(p, 0.12, 0.021), [0.12, 0.06, 0.021, 0.021, 0.021, 0.021, 0.12]
+    )
+    assert ou_sigma([0.8], 0.12, 0.021)[0] == pytest.approx(0.024)
+    learner = HDDPGLearner(HDDPGConfig(), SENSORS, device="cpu")
+    assert learner.exploration(0).sigma == (0.12,) * 4
+    learner.set_test_performance([0.0, 0.5, 0.95, 1.0])
+    np.testing.assert_allclose(learner.exploration(0).sigma, [0.12, 0.06, 0.021, 0.021])
+
+
+def test_actor_learning_rate_is_annealed_as_test_performance_improves():
+    np.testing.assert_allclose(
+        actor_learning_rate([0.0, 0.5, 0.95], 1e-4, 1e-5), [1e-4, 5e-5, 1e-5]
+    )
+    learner = HDDPGLearner(HDDPGConfig(), SENSORS, device="cpu")
+    assert learner.actor_learning_rates() == [1e-4] * 4
+    learner.set_test_performance([0.0, 0.5, 0.95, 1.0])
+    np.testing.assert_allclose(learner.actor_learning_rates(), [1e-4, 5e-5, 1e-5, 1e-5])
+
+
+def test_epsilon_is_annealed_linearly_from_1_to_0_1_then_held():
+    assert epsilon(0, 1.0, 0.1, 100_000) == 1.0
+    assert epsilon(50_000, 1.0, 0.1, 100_000) == pytest.approx(0.55)
+    assert epsilon(100_000, 1.0, 0.1, 100_000) == pytest.approx(0.1)
+    assert epsilon(10**7, 1.0, 0.1, 100_000) == pytest.approx(0.1)
+    learner = HDDPGLearner(HDDPGConfig(), SENSORS, device="cpu")
+    assert learner.exploration(25_000).epsilon == pytest.approx(0.775)
+
+
+def test_epsilon_greedy_is_greedy_at_0_and_uniform_at_1():
+    rng = np.random.default_rng(0)
+    q = np.array([0.1, 2.0, -1.0, 0.5])
+    assert all(epsilon_greedy(q, 0.0, rng) == 1 for _ in range(100))
+    picks = np.bincount([epsilon_greedy(q, 1.0, rng) for _ in range(8000)], minlength=4)
+    assert np.all(np.abs(picks / 8000 - 0.25) < 0.03)
+    picks = np.bincount([epsilon_greedy(q, 0.4, rng) for _ in range(8000)], minlength=4)
+    assert picks[1] / 8000 == pytest.approx(0.6 + 0.1, abs=0.03)
+
+
+def test_policy_picks_the_meta_critics_best_actor_when_not_exploring():
+    rng = np.random.default_rng(0)
+    policy = HDDPGPolicy(HDDPGConfig(), IMAGE)
+    for _ in range(5):
+        obs = {
+            "image": rng.integers(0, 256, (4, 64, 64), dtype=np.uint8),
+            "sensors": rng.uniform(0, 5, 6).astype(np.float32),
+        }
+        best = int(np.argmax(policy.meta_q(obs)))
+        assert policy.act(obs, explore=False).actor == best
+        policy.set_exploration(epsilon=1.0)
+        chosen = {policy.act(obs, explore=True).actor for _ in range(60)}
+        assert chosen == {0, 1, 2, 3}
+        policy.set_exploration(epsilon=0.0)
+        assert policy.act(obs, explore=True).actor == best
+        assert policy.act(obs, explore=False, actor=2).actor == 2
+
+
+def test_hddpg_defaults_use_balanced_batches():
+    assert HDDPGConfig().balanced and HDDPGConfig().batch_size == 64
