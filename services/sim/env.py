@@ -225,9 +225,12 @@ class P3ATEnv(gym.Env):
         info = self._compute_info(event, motion, rewards, meta_reward, piece and piece.kind)
         return self._compute_obs(), float(reward), terminated, truncated, info
 
-    def render(self) -> np.ndarray | None:
-        """Top-down RGB view of the arena and robot (render_mode "rgb_array")."""
-        if self.render_mode != "rgb_array":
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """Top-down RGB view (uint8 320 x 320 x 3) of the arena and robot when the env
+        was made with render_mode "rgb_array", or when asked with mode="rgb_array"."""
+        if mode not in (None, "rgb_array"):
+            raise ConfigError(f"render mode: expected 'rgb_array', got {mode!r}")
+        if (mode or self.render_mode) != "rgb_array":
             return None
         return top_down(self.physics_client, self.layout)
 

@@ -156,6 +156,7 @@ def test_render_is_a_top_down_rgb_view_that_shows_the_robot_move():
         a = env.render()
         env.reset(options={"pose": (1.0, 1.0, 0.0)})
         b = env.render()
+        assert np.array_equal(env.render(mode="rgb_array"), b)
     finally:
         env.close()
     assert a.shape == (320, 320, 3) and a.dtype == np.uint8

@@ -31,3 +31,17 @@ def test_show_needs_an_algorithm_for_loaded_weights(tmp_path):
     weights.write_bytes(b"")
     with pytest.raises(ConfigError, match="--algorithm"):
         main(["ApproachObject", "--weights", str(weights), "--out", str(tmp_path)])
+
+
+def test_show_drives_a_trained_policy_loaded_from_exported_weights(tmp_path):
+    import numpy as np
+
+    from agents.common.spec import ObsSpec
+    from agents.registry import ALGORITHMS
+
+    spec = ALGORITHMS["hddpg"]
+    learner = spec.learner_cls(spec.config_cls(), ObsSpec(4, True), device="cpu")
+    np.savez(tmp_path / "hddpg.npz", **learner.export_weights())
+    argv = ["ApproachObject", "--episodes", "1", "--frames", "2", "--out", str(tmp_path)]
+    assert main([*argv, "--weights", str(tmp_path / "hddpg.npz"), "--algorithm", "hddpg"]) == 0
+    assert cv2.imread(str(tmp_path / "ApproachObject.png")) is not None
