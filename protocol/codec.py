@@ -1,0 +1,371 @@
+"""Bytes on the wire for every message type (PROTOCOL.md §Encoding).
+
+Bulk streams (ExperienceBatch, Weights) are msgpack maps whose numpy arrays travel as
+``{"dtype": "float32", "shape": [..], "data": <bin, little-endian>}``; the small
+messages are UTF-8 JSON objects, readable by any Zenoh client or a browser. Every
+payload names its schema (``"schema": "hddpg.v1.Weights"``) and so does the Zenoh
+encoding (``application/msgpack;hddpg.v1.Weights``).
+
+Decoding is safe on hostile bytes: the length is checked against ``Limits`` first,
+msgpack runs with every size bound set and extension types refused, JSON refuses
+NaN/Infinity, arrays are built with ``np.frombuffer`` only after their byte length is
+checked against dtype × shape, nothing is ever unpickled or evaluated, and every failure
+is a ``ProtocolError`` naming the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import types
+import typing
+from collections.abc import Mapping
+from typing import Any, TypeVar
+
+import msgpack
+import numpy as np
+
+from protocol.errors import ProtocolError
+from protocol.limits import DEFAULT_LIMITS, Limits
+from protocol.messages import (
+    BY_SCHEMA,
+    EvalResult,
+    ExperienceBatch,
+    ExplorationControl,
+    LearnerStatus,
+    Message,
+    Metrics,
+    Weights,
+    check_int,
+)
+
+M = TypeVar("M", bound=Message)
+
+MSGPACK_MIME = "application/msgpack"
+JSON_MIME = "application/json"
+
+WIRE_DTYPES: dict[str, np.dtype] = {
+    "float32": np.dtype("<f4"),
+    "int64": np.dtype("<i8"),
+    "uint8": np.dtype("u1"),
+    "bool": np.dtype("?"),
+}
+"""The only dtypes on the wire, by name; multi-byte values are little-endian."""
+_NAME_OF = {np.dtype(np.float32): "float32", np.dtype(np.int64): "int64",
+            np.dtype(np.uint8): "uint8", np.dtype(np.bool_): "bool"}  # fmt: skip
+
+_EXPERIENCE_NDIM = {
+    "frame_ids": 1, "frames": 3, "stack": 2, "next_stack": 2, "sensors": 2,
+    "next_sensors": 2, "action": 2, "actor": 1, "rewards": 2, "meta_reward": 1,
+    "terminated": 1, "truncated": 1, "episode": 1, "step": 1, "weights_version": 1,
+}  # fmt: skip
+BULK_TYPES: tuple[type[Message], ...] = (ExperienceBatch, Weights)
+JSON_TYPES: tuple[type[Message], ...] = (LearnerStatus, ExplorationControl, EvalResult, Metrics)
+
+
+def encoding_of(cls: type[Message] | Message) -> str:
+    """The Zenoh encoding string of a message type, e.g. ``application/json;hddpg.v1.Metrics``."""
+    cls = cls if isinstance(cls, type) else type(cls)
+    return f"{MSGPACK_MIME if cls in BULK_TYPES else JSON_MIME};{cls.SCHEMA}"
+
+
+def type_of_encoding(encoding: object) -> type[Message]:
+    """The message type an encoding string names, or ``ProtocolError``."""
+    text = str(encoding)
+    mime, _, schema = text.partition(";")
+    cls = BY_SCHEMA.get(schema)
+    if cls is None or mime != encoding_of(cls).partition(";")[0]:
+        known = ", ".join(encoding_of(c) for c in BY_SCHEMA.values())
+        raise ProtocolError("encoding", f"one of {known}", repr(text)[:120])
+    return cls
+
+
+def encode(msg: Message, limits: Limits = DEFAULT_LIMITS) -> bytes:
+    """Check ``msg`` against the spec and return its bytes."""
+    msg.check(limits)
+    if isinstance(msg, ExperienceBatch):
+        data = msgpack.packb(_experience_to_wire(msg), use_bin_type=True)
+        bound = limits.max_bulk_bytes
+    elif isinstance(msg, Weights):
+        data = msgpack.packb(_weights_to_wire(msg), use_bin_type=True)
+        bound = limits.max_bulk_bytes
+    else:
+        data = json.dumps(
+            to_json_object(msg), separators=(",", ":"), allow_nan=False, ensure_ascii=False
+        ).encode()
+        bound = limits.max_json_bytes
+    if len(data) > bound:
+        raise ProtocolError(type(msg).__name__, f"at most {bound} bytes encoded", f"{len(data)}")
+    return data
+
+
+def decode(cls: type[M], data: Any, limits: Limits | None = None) -> M:
+    """Parse ``data`` (bytes-like, or a ``zenoh.ZBytes``) as a ``cls`` message."""
+    limits = limits or DEFAULT_LIMITS
+    raw = _as_bytes(data, cls.__name__)
+    if cls is ExperienceBatch:
+        return _experience_from_wire(_unpack(raw, cls, limits), limits)  # type: ignore[return-value]
+    if cls is Weights:
+        return _weights_from_wire(_unpack(raw, cls, limits), limits)  # type: ignore[return-value]
+    if cls in JSON_TYPES:
+        return _json_from_wire(cls, _load_json(raw, cls, limits), limits)
+    raise TypeError(f"{cls!r} is not a protocol message type")
+
+
+def decode_any(data: Any, encoding: object, limits: Limits | None = None) -> Message:
+    """Decode by the Zenoh encoding string a sample carries (for show/check tools)."""
+    return decode(type_of_encoding(encoding), data, limits)
+
+
+# ---------------------------------------------------------------- framing
+
+
+def _as_bytes(data: Any, where: str) -> bytes | bytearray | memoryview:
+    if hasattr(data, "to_bytes") and not isinstance(data, int):
+        data = data.to_bytes()
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise ProtocolError(where, "bytes", type(data).__name__)
+    return data
+
+
+def _unpack(raw: bytes | bytearray | memoryview, cls: type[Message], limits: Limits) -> dict:
+    name = cls.__name__
+    if len(raw) > limits.max_bulk_bytes:
+        raise ProtocolError(name, f"at most {limits.max_bulk_bytes} bytes", f"{len(raw)} bytes")
+    try:
+        obj = msgpack.unpackb(
+            raw,
+            raw=False,
+            use_list=True,
+            strict_map_key=True,
+            max_str_len=4 * max(limits.max_string_len, limits.max_name_len, 64),  # UTF-8
+            max_bin_len=limits.max_bulk_bytes,
+            max_array_len=max(limits.max_transitions, limits.max_weight_arrays, 64),
+            max_map_len=256,
+            max_ext_len=0,
+        )
+    except (ValueError, msgpack.UnpackException, RecursionError) as e:
+        raise ProtocolError(
+            name, "a well-formed msgpack map", str(e)[:120] or type(e).__name__
+        ) from None
+    return _top_level(obj, cls)
+
+
+def _load_json(raw: bytes | bytearray | memoryview, cls: type[Message], limits: Limits) -> dict:
+    name = cls.__name__
+    if len(raw) > limits.max_json_bytes:
+        raise ProtocolError(name, f"at most {limits.max_json_bytes} bytes", f"{len(raw)} bytes")
+
+    def no_constants(token: str) -> None:
+        raise ValueError(f"{token} is not a JSON number")
+
+    try:
+        obj = json.loads(bytes(raw).decode("utf-8"), parse_constant=no_constants)
+    except (ValueError, TypeError, RecursionError) as e:
+        raise ProtocolError(
+            name, "a well-formed UTF-8 JSON object", str(e)[:120] or type(e).__name__
+        ) from None
+    return _top_level(obj, cls)
+
+
+def _top_level(obj: Any, cls: type[Message]) -> dict:
+    if not isinstance(obj, dict):
+        raise ProtocolError(cls.__name__, "a map at the top level", type(obj).__name__)
+    schema = obj.get("schema")
+    if schema != cls.SCHEMA:
+        raise ProtocolError(f"{cls.__name__}.schema", repr(cls.SCHEMA), repr(schema)[:80])
+    return obj
+
+
+def _field(obj: Mapping, key: str, path: str) -> Any:
+    try:
+        return obj[key]
+    except KeyError:
+        raise ProtocolError(f"{path}.{key}", "a required field", "missing") from None
+
+
+# ---------------------------------------------------------------- arrays
+
+
+def _array_to_wire(arr: np.ndarray) -> dict:
+    name = _NAME_OF[np.dtype(arr.dtype.newbyteorder("="))]
+    return {
+        "dtype": name,
+        "shape": list(arr.shape),
+        "data": np.ascontiguousarray(arr, dtype=WIRE_DTYPES[name]).tobytes(),
+    }
+
+
+def _array_from_wire(
+    obj: Any, path: str, dtype: str, ndim: int | None, max_ndim: int = 8
+) -> np.ndarray:
+    """Validate dtype, shape and byte length *before* viewing the bytes as an array."""
+    if not isinstance(obj, dict):
+        raise ProtocolError(path, "an array map {dtype, shape, data}", type(obj).__name__)
+    got = _field(obj, "dtype", path)
+    if got != dtype:
+        raise ProtocolError(f"{path}.dtype", repr(dtype), repr(got)[:40])
+    shape = _field(obj, "shape", path)
+    if not isinstance(shape, list):
+        raise ProtocolError(f"{path}.shape", "a list of sizes", type(shape).__name__)
+    if (ndim is not None and len(shape) != ndim) or len(shape) > max_ndim:
+        want = f"{ndim} sizes" if ndim is not None else f"at most {max_ndim} sizes"
+        raise ProtocolError(f"{path}.shape", want, f"{len(shape)} sizes")
+    for i, d in enumerate(shape):
+        check_int(d, f"{path}.shape[{i}]", 0, 2**31 - 1)
+    data = _field(obj, "data", path)
+    if not isinstance(data, bytes):
+        raise ProtocolError(f"{path}.data", "binary data", type(data).__name__)
+    wire = WIRE_DTYPES[dtype]
+    want_bytes = math.prod(shape) * wire.itemsize
+    if len(data) != want_bytes:
+        raise ProtocolError(
+            f"{path}.data",
+            f"{want_bytes} bytes for {dtype} of shape {tuple(shape)}",
+            f"{len(data)}",
+        )
+    arr = np.frombuffer(data, dtype=wire).reshape(shape)
+    if dtype == "bool" and arr.size and arr.view(np.uint8).max() > 1:
+        raise ProtocolError(f"{path}.data", "booleans as bytes 0 or 1", "other byte values")
+    return arr
+
+
+# ---------------------------------------------------------------- ExperienceBatch
+
+
+def _experience_to_wire(b: ExperienceBatch) -> dict:
+    out: dict[str, Any] = {
+        "schema": b.SCHEMA,
+        "sim": b.sim,
+        "incarnation": int(b.incarnation),
+        "seq": int(b.seq),
+    }
+    for name in ExperienceBatch.ARRAY_DTYPES:
+        out[name] = _array_to_wire(getattr(b, name))
+    out["event"] = list(b.event)
+    return out
+
+
+def _experience_from_wire(obj: dict, limits: Limits) -> ExperienceBatch:
+    p = "ExperienceBatch"
+    kwargs: dict[str, Any] = {
+        "sim": _field(obj, "sim", p),
+        "incarnation": _field(obj, "incarnation", p),
+        "seq": _field(obj, "seq", p),
+    }
+    for name, dtype in ExperienceBatch.ARRAY_DTYPES.items():
+        wire_name = _NAME_OF[np.dtype(dtype)]
+        kwargs[name] = _array_from_wire(
+            _field(obj, name, p), f"{p}.{name}", wire_name, _EXPERIENCE_NDIM[name]
+        )
+    event = _field(obj, "event", p)
+    if not isinstance(event, list):
+        raise ProtocolError(f"{p}.event", "a list of null or event names", type(event).__name__)
+    kwargs["event"] = tuple(event)
+    batch = ExperienceBatch(**kwargs)
+    batch.check(limits)
+    return batch
+
+
+# ---------------------------------------------------------------- Weights
+
+
+def _weights_to_wire(w: Weights) -> dict:
+    arrays = []
+    for name, arr in w.arrays.items():
+        entry = {"name": name}
+        entry.update(_array_to_wire(arr))
+        arrays.append(entry)
+    return {
+        "schema": w.SCHEMA,
+        "version": int(w.version),
+        "update_count": int(w.update_count),
+        "time_s": None if w.time_s is None else float(w.time_s),
+        "checksum": w.checksum,
+        "arrays": arrays,
+    }
+
+
+def _weights_from_wire(obj: dict, limits: Limits) -> Weights:
+    p = "Weights"
+    entries = _field(obj, "arrays", p)
+    if not isinstance(entries, list):
+        raise ProtocolError(f"{p}.arrays", "a list of named arrays", type(entries).__name__)
+    if len(entries) > limits.max_weight_arrays:
+        raise ProtocolError(
+            f"{p}.arrays", f"at most {limits.max_weight_arrays} arrays", str(len(entries))
+        )
+    arrays: dict[str, np.ndarray] = {}
+    for i, entry in enumerate(entries):
+        path = f"{p}.arrays[{i}]"
+        if not isinstance(entry, dict):
+            raise ProtocolError(path, "a named array map", type(entry).__name__)
+        name = _field(entry, "name", path)
+        if not isinstance(name, str) or not 0 < len(name) <= limits.max_name_len:
+            raise ProtocolError(
+                f"{path}.name", f"a name of 1..{limits.max_name_len} characters", repr(name)[:80]
+            )
+        if name in arrays:
+            raise ProtocolError(
+                f"{path}.name", "names unique within the message", f"{name!r} twice"
+            )
+        arrays[name] = _array_from_wire(entry, path, "float32", None, limits.max_weight_ndim)
+    checksum = check_int(_field(obj, "checksum", p), f"{p}.checksum", 0, 2**32 - 1)
+    time_s = obj.get("time_s")
+    w = Weights(
+        version=_field(obj, "version", p),
+        update_count=_field(obj, "update_count", p),
+        arrays=arrays,
+        time_s=time_s,
+    )
+    w.check(limits)
+    if w.checksum != checksum:
+        raise ProtocolError(f"{p}.checksum", f"CRC-32 {w.checksum} of the arrays", str(checksum))
+    return w
+
+
+# ---------------------------------------------------------------- JSON messages
+
+
+def to_json_object(msg: Message) -> dict:
+    out: dict[str, Any] = {"schema": msg.SCHEMA}
+    for f in dataclasses.fields(msg):
+        v = getattr(msg, f.name)
+        if isinstance(v, tuple):
+            v = list(v)
+        elif isinstance(v, Mapping):
+            v = dict(v)
+        out[f.name] = v
+    return out
+
+
+_HINTS: dict[type, dict[str, Any]] = {}
+
+
+def _is_float_hint(tp: Any) -> bool:
+    if tp is float:
+        return True
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        return float in typing.get_args(tp)
+    return False
+
+
+def _json_from_wire(cls: type[M], obj: dict, limits: Limits) -> M:
+    hints = _HINTS.setdefault(cls, typing.get_type_hints(cls))
+    kwargs: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        if f.name not in obj:
+            required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+            if required:
+                raise ProtocolError(f"{cls.__name__}.{f.name}", "a required field", "missing")
+            continue
+        v = obj[f.name]
+        if _is_float_hint(hints[f.name]) and isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        kwargs[f.name] = v
+    msg = cls(**kwargs)
+    msg.check(limits)
+    return msg

@@ -1,0 +1,602 @@
+"""The six message types of protocol v1 as dataclasses (PROTOCOL.md §Messages).
+
+Each class knows its schema name, builds itself from plain Python/numpy values
+(coercing array-likes to the spec's dtype where no information is lost) and
+``check``s every rule of the spec that does not depend on the wire format; the codec
+calls ``check`` both before encoding and after decoding, so a sender can never emit
+what a receiver would reject. ``msg.encode()`` and ``Cls.decode(data)`` are the public
+entry points; the byte layout lives in ``protocol.codec``.
+
+Arrays are numpy; the ones a decoder returns are read-only views into the received
+buffer (zero copy) — ``np.array(x)`` gives a writable copy where one is needed.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import zlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Literal, Self
+
+import numpy as np
+
+from protocol.errors import ProtocolError
+from protocol.keys import NAME_PATTERN, PROTOCOL_VERSION, is_valid_name
+from protocol.limits import DEFAULT_LIMITS, Limits
+
+U64_MAX = 2**64 - 1
+I64_MAX = 2**63 - 1
+
+EVENTS: tuple[str | None, ...] = (None, "crash", "tipped", "stuck", "success", "time_limit")
+"""The events the simulator reports (CONTRACTS.md); other lower-case names are accepted."""
+_EVENT_NAME = re.compile(r"[a-z][a-z0-9_]*")
+
+
+def schema_name(type_name: str) -> str:
+    return f"hddpg.v{PROTOCOL_VERSION}.{type_name}"
+
+
+class Message:
+    """Common base: ``encode`` and ``decode`` delegate to ``protocol.codec``."""
+
+    SCHEMA: ClassVar[str]
+
+    def check(self, limits: Limits = DEFAULT_LIMITS) -> None:
+        raise NotImplementedError
+
+    def encode(self, limits: Limits = DEFAULT_LIMITS) -> bytes:
+        """The message's bytes on the wire (checked first; raises ``ProtocolError``)."""
+        from protocol import codec
+
+        return codec.encode(self, limits)
+
+    @classmethod
+    def decode(cls, data: bytes | bytearray | memoryview, limits: Limits | None = None) -> Self:
+        """Parse and check ``data``; every malformed input raises ``ProtocolError``."""
+        from protocol import codec
+
+        return codec.decode(cls, data, limits)
+
+
+# ---------------------------------------------------------------- coercion helpers
+
+
+def as_array(value: Any, dtype: np.dtype | type, path: str) -> np.ndarray:
+    """``value`` as a C-contiguous array of ``dtype`` without losing information.
+
+    float64 → float32 and int → float are allowed; float → int is not (an action index
+    of 1.7 is a bug, not something to truncate), and int → bool only for 0/1 values.
+    """
+    dtype = np.dtype(dtype)
+    arr = np.asarray(value)
+    if arr.dtype == dtype:
+        return np.ascontiguousarray(arr)
+    if arr.size == 0:
+        return np.ascontiguousarray(arr.astype(dtype))
+    if dtype == np.bool_:
+        if arr.dtype.kind in "iub" and np.isin(arr, (0, 1)).all():
+            return np.ascontiguousarray(arr.astype(np.bool_))
+        raise ProtocolError(path, "booleans (or 0/1)", f"dtype {arr.dtype}")
+    try:
+        return np.ascontiguousarray(arr.astype(dtype, casting="same_kind"))
+    except TypeError:
+        raise ProtocolError(
+            path, f"values castable to {dtype.name}", f"dtype {arr.dtype}"
+        ) from None
+
+
+def _shape(arr: np.ndarray, path: str, want: tuple[int | None, ...]) -> None:
+    shape = arr.shape
+    if len(shape) == len(want):
+        for w, g in zip(want, shape):  # noqa: B905 (lengths equal)
+            if w is not None and w != g:
+                break
+        else:
+            return
+    shown = "(" + ", ".join("?" if w is None else str(w) for w in want) + ")"
+    raise ProtocolError(path, f"shape {shown}", f"shape {shape}")
+
+
+def _at_most(value: int, bound: int, path: str, what: str) -> None:
+    if value > bound:
+        raise ProtocolError(path, f"at most {bound} {what}", str(value))
+
+
+def _range(arr: np.ndarray, path: str, low: int, high: int | None = None) -> None:
+    if arr.size == 0:
+        return
+    bad = arr < low if high is None else (arr < low) | (arr >= high)
+    if bad.any():
+        i = int(np.flatnonzero(bad.ravel())[0])
+        where = ", ".join(map(str, np.unravel_index(i, arr.shape)))
+        want = f">= {low}" if high is None else f"in [{low}, {high})"
+        raise ProtocolError(f"{path}[{where}]", f"a value {want}", str(arr.ravel()[i]))
+
+
+def check_int(value: Any, path: str, low: int = 0, high: int = I64_MAX) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ProtocolError(path, "an integer", type(value).__name__)
+    if not low <= int(value) <= high:
+        raise ProtocolError(path, f"an integer in [{low}, {high}]", str(value))
+    return int(value)
+
+
+def check_float(value: Any, path: str, low: float = -math.inf, high: float = math.inf) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise ProtocolError(path, "a number", type(value).__name__)
+    value = float(value)
+    if not math.isfinite(value):
+        raise ProtocolError(path, "a finite number", repr(value))
+    if not low <= value <= high:
+        raise ProtocolError(path, f"a number in [{low}, {high}]", repr(value))
+    return value
+
+
+def check_name(value: Any, path: str) -> str:
+    if not is_valid_name(value):
+        raise ProtocolError(path, f"a name matching {NAME_PATTERN}", repr(value)[:80])
+    return value
+
+
+def _floats(values: Any) -> tuple[Any, ...]:
+    """Numbers as Python floats; anything else is kept for ``check`` to reject by name."""
+    return tuple(
+        float(v) if isinstance(v, int | float | np.number) and not isinstance(v, bool) else v
+        for v in values
+    )
+
+
+def check_optional_float(value: Any, path: str, low: float = -math.inf, high: float = math.inf):
+    return None if value is None else check_float(value, path, low, high)
+
+
+# ---------------------------------------------------------------- ExperienceBatch
+
+
+@dataclass(frozen=True, eq=False)
+class ExperienceBatch(Message):
+    """One simulator's new frames and transitions since its previous batch.
+
+    Frames are sent once; a transition names the k frames of s_t (``stack``) and of
+    s_t+1 (``next_stack``) by id, oldest first. See PROTOCOL.md §Frame ids for the
+    rules the ids follow; ``protocol.recorder.ExperienceRecorder`` applies them.
+    """
+
+    SCHEMA: ClassVar[str] = schema_name("ExperienceBatch")
+
+    sim: str
+    incarnation: int
+    seq: int
+    frame_ids: np.ndarray
+    frames: np.ndarray
+    stack: np.ndarray
+    next_stack: np.ndarray
+    sensors: np.ndarray
+    next_sensors: np.ndarray
+    action: np.ndarray
+    actor: np.ndarray
+    rewards: np.ndarray
+    meta_reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    event: tuple[str | None, ...]
+    episode: np.ndarray
+    step: np.ndarray
+    weights_version: np.ndarray
+
+    ARRAY_DTYPES: ClassVar[dict[str, type]] = {
+        "frame_ids": np.int64,
+        "frames": np.uint8,
+        "stack": np.int64,
+        "next_stack": np.int64,
+        "sensors": np.float32,
+        "next_sensors": np.float32,
+        "action": np.float32,
+        "actor": np.int64,
+        "rewards": np.float32,
+        "meta_reward": np.float32,
+        "terminated": np.bool_,
+        "truncated": np.bool_,
+        "episode": np.int64,
+        "step": np.int64,
+        "weights_version": np.int64,
+    }
+
+    def __post_init__(self) -> None:
+        for name, dtype in self.ARRAY_DTYPES.items():
+            object.__setattr__(
+                self, name, as_array(getattr(self, name), dtype, f"ExperienceBatch.{name}")
+            )
+        object.__setattr__(self, "event", tuple(self.event))
+
+    def __len__(self) -> int:
+        return int(self.stack.shape[0]) if self.stack.ndim else 0
+
+    @property
+    def frame_stack(self) -> int:
+        """k, the number of frames in one state (0 for the image-free variant)."""
+        return int(self.stack.shape[1]) if self.stack.ndim == 2 else 0
+
+    def check(self, limits: Limits = DEFAULT_LIMITS) -> None:
+        p = "ExperienceBatch"
+        check_name(self.sim, f"{p}.sim")
+        check_int(self.incarnation, f"{p}.incarnation", 0, U64_MAX)
+        check_int(self.seq, f"{p}.seq", 0, U64_MAX)
+        # shapes first: every later check may rely on them
+        _shape(self.frame_ids, f"{p}.frame_ids", (None,))
+        m = self.frame_ids.shape[0]
+        _at_most(m, limits.max_frames, f"{p}.frame_ids", "frames")
+        _shape(self.frames, f"{p}.frames", (m, None, None))
+        if m:
+            h, w = self.frames.shape[1:]
+            if not (1 <= h <= limits.max_frame_height and 1 <= w <= limits.max_frame_width):
+                raise ProtocolError(
+                    f"{p}.frames",
+                    f"frames of 1..{limits.max_frame_height} × 1..{limits.max_frame_width} px",
+                    f"{h} × {w}",
+                )
+        _shape(self.stack, f"{p}.stack", (None, None))
+        n, k = self.stack.shape
+        _at_most(n, limits.max_transitions, f"{p}.stack", "transitions")
+        _at_most(k, limits.max_frame_stack, f"{p}.stack", "stacked frames")
+        _shape(self.next_stack, f"{p}.next_stack", (n, k))
+        _shape(self.sensors, f"{p}.sensors", (n, None))
+        s = self.sensors.shape[1]
+        _at_most(s, limits.max_sensor_dim, f"{p}.sensors", "sensor values")
+        _shape(self.next_sensors, f"{p}.next_sensors", (n, s))
+        _shape(self.action, f"{p}.action", (n, limits.action_dim))
+        _shape(self.rewards, f"{p}.rewards", (n, None))
+        g = self.rewards.shape[1]
+        _at_most(g, limits.max_actors, f"{p}.rewards", "actors")
+        if n and g < 1:
+            raise ProtocolError(f"{p}.rewards", "a reward vector of at least 1 element", "0")
+        for name in ("actor", "meta_reward", "terminated", "truncated", "episode", "step"):
+            _shape(getattr(self, name), f"{p}.{name}", (n,))
+        _shape(self.weights_version, f"{p}.weights_version", (n,))
+        if len(self.event) != n:
+            raise ProtocolError(
+                f"{p}.event", f"{n} entries (one per transition)", str(len(self.event))
+            )
+        # values: one reduction over all the integer columns, one over all the floats
+        _nonnegative(self, f"{p}.", "frame_ids", "stack", "next_stack", "actor", "episode",
+                     "step", "weights_version")  # fmt: skip
+        _finite(self, f"{p}.", "sensors", "next_sensors", "action", "rewards", "meta_reward")
+        if n and self.actor.max() >= g:
+            i = int(np.flatnonzero(self.actor >= g)[0])
+            raise ProtocolError(
+                f"{p}.actor[{i}]",
+                f"an actor index < {g} (the reward vector's length)",
+                str(self.actor[i]),
+            )
+        if m > 1 and (self.frame_ids[1:] <= self.frame_ids[:-1]).any():
+            raise ProtocolError(
+                f"{p}.frame_ids", "strictly increasing ids", "a repeat or a step back"
+            )
+        for i, ev in enumerate(self.event):
+            if ev is not None and not (
+                isinstance(ev, str)
+                and len(ev) <= limits.max_string_len
+                and _EVENT_NAME.fullmatch(ev)
+            ):
+                raise ProtocolError(
+                    f"{p}.event[{i}]", "null or a lower-case event name", repr(ev)[:80]
+                )
+        if n and k:
+            reset = self.step == 0
+            if reset.any():
+                rows = self.stack[reset]
+                if (rows != rows[:, :1]).any():
+                    i = int(
+                        np.flatnonzero(reset & (self.stack != self.stack[:, :1]).any(axis=1))[0]
+                    )
+                    raise ProtocolError(
+                        f"{p}.stack[{i}]", "the reset frame's id repeated k times at step 0"
+                    )
+            if k > 1 and not np.array_equal(self.next_stack[:, :-1], self.stack[:, 1:]):
+                i = int(
+                    np.flatnonzero((self.next_stack[:, :-1] != self.stack[:, 1:]).any(axis=1))[0]
+                )
+                raise ProtocolError(
+                    f"{p}.next_stack[{i}]", "stack[1:] followed by the new frame's id"
+                )
+
+
+def _nonnegative(msg: object, prefix: str, *names: str) -> None:
+    """All integer columns >= 0, in one reduction; the slow path names the first bad one."""
+    arrays = [getattr(msg, n) for n in names]
+    if sum(a.size for a in arrays) and np.concatenate([a.ravel() for a in arrays]).min() < 0:
+        for name, a in zip(names, arrays, strict=True):
+            _range(a, prefix + name, 0)
+
+
+def _finite(msg: object, prefix: str, *names: str) -> None:
+    """All float columns finite, in one reduction; the slow path names the first bad value."""
+    arrays = [getattr(msg, n) for n in names]
+    if not sum(a.size for a in arrays):
+        return
+    if math.isfinite(np.concatenate([a.ravel() for a in arrays]).sum(dtype=np.float64)):
+        return  # a sum in float64 of float32 values is finite iff every value is
+    for name, a in zip(names, arrays, strict=True):
+        bad = ~np.isfinite(a)
+        if bad.any():
+            where = ", ".join(map(str, np.unravel_index(int(np.flatnonzero(bad)[0]), a.shape)))
+            raise ProtocolError(f"{prefix}{name}[{where}]", "a finite number", "nan/inf")
+
+
+# ---------------------------------------------------------------- Weights
+
+
+def weights_checksum(arrays: Mapping[str, np.ndarray]) -> int:
+    """CRC-32 (zlib) over, per array in order: name, 0x00, shape "d0,d1,..", 0x00, data.
+
+    It guards against truncation, corruption and arrays swapped between names; it is not
+    a signature (use TLS and access control for that, PROTOCOL.md §Security).
+    """
+    crc = 0
+    for name, arr in arrays.items():
+        header = name.encode() + b"\0" + ",".join(map(str, arr.shape)).encode() + b"\0"
+        crc = zlib.crc32(header, crc)
+        crc = zlib.crc32(np.ascontiguousarray(arr).reshape(-1).view(np.uint8), crc)
+    return crc
+
+
+@dataclass(frozen=True, eq=False)
+class Weights(Message):
+    """The learner's acting weights: named float32 arrays, a rising version, a checksum.
+
+    ``arrays`` is exactly ``Learner.export_weights()``; ``checksum`` is computed at
+    construction (``weights_checksum``) and compared with the wire value on decode.
+    """
+
+    SCHEMA: ClassVar[str] = schema_name("Weights")
+
+    version: int
+    update_count: int
+    arrays: Mapping[str, np.ndarray]
+    time_s: float | None = None
+    checksum: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        arrays = {
+            name: as_array(a, np.float32, f"Weights.arrays[{name!r}]")
+            for name, a in dict(self.arrays).items()
+        }
+        object.__setattr__(self, "arrays", arrays)
+        object.__setattr__(self, "checksum", weights_checksum(arrays))
+
+    @property
+    def n_params(self) -> int:
+        return sum(int(a.size) for a in self.arrays.values())
+
+    def check(self, limits: Limits = DEFAULT_LIMITS) -> None:
+        p = "Weights"
+        check_int(self.version, f"{p}.version", 1, U64_MAX)
+        check_int(self.update_count, f"{p}.update_count", 0, U64_MAX)
+        check_optional_float(self.time_s, f"{p}.time_s")
+        _at_most(len(self.arrays), limits.max_weight_arrays, f"{p}.arrays", "arrays")
+        for i, (name, arr) in enumerate(self.arrays.items()):
+            if not isinstance(name, str) or not 0 < len(name) <= limits.max_name_len:
+                raise ProtocolError(
+                    f"{p}.arrays[{i}].name", f"a name of 1..{limits.max_name_len} characters"
+                )
+            _at_most(arr.ndim, limits.max_weight_ndim, f"{p}.arrays[{name!r}]", "dimensions")
+            if arr.size and not math.isfinite(arr.sum(dtype=np.float64)):
+                raise ProtocolError(f"{p}.arrays[{name!r}]", "finite values", "nan/inf")
+
+
+# ---------------------------------------------------------------- small JSON messages
+
+
+@dataclass(frozen=True)
+class LearnerStatus(Message):
+    """The learner's progress counters; simulators pace themselves by them.
+
+    ``insert_limit`` is the total number of transitions the learner is willing to have
+    received so far (Reverb-style sample-to-insert credit): a simulator publishes only
+    while ``credit > 0`` (PROTOCOL.md §Back-pressure).
+    """
+
+    SCHEMA: ClassVar[str] = schema_name("LearnerStatus")
+
+    update_count: int
+    transitions_inserted: int
+    insert_limit: int
+    replay_size: int
+    ready: bool
+    weights_version: int
+    replay_capacity: int | None = None
+    time_s: float | None = None
+
+    @property
+    def credit(self) -> int:
+        """Transitions the learner will still take before it wants to learn from them."""
+        return max(0, self.insert_limit - self.transitions_inserted)
+
+    def check(self, limits: Limits = DEFAULT_LIMITS) -> None:
+        p = "LearnerStatus"
+        for name in ("update_count", "transitions_inserted", "insert_limit", "replay_size"):
+            check_int(getattr(self, name), f"{p}.{name}")
+        check_int(self.weights_version, f"{p}.weights_version", 0, U64_MAX)
+        if not isinstance(self.ready, bool):
+            raise ProtocolError(f"{p}.ready", "true or false", type(self.ready).__name__)
+        if self.replay_capacity is not None:
+            check_int(self.replay_capacity, f"{p}.replay_capacity")
+        check_optional_float(self.time_s, f"{p}.time_s")
+
+
+@dataclass(frozen=True)
+class ExplorationControl(Message):
+    """Exploration intensity for the simulators (thesis §5.3.3).
+
+    ``sigma[g]`` is actor g's OU σ_g (eq 5.3: max(σ_min, (1 − p_g)·σ_init)); ``epsilon``
+    the meta critic's ε-greedy ε (None for algorithms without a meta critic). The
+    ``eval_*`` fields name the evaluation the values came from (None before any).
+    """
+
+    SCHEMA: ClassVar[str] = schema_name("ExplorationControl")
+
+    version: int
+    sigma: tuple[float, ...]
+    epsilon: float | None
+    eval_weights_version: int | None = None
+    eval_update_count: int | None = None
+    eval_global_episode: int | None = None
+    time_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.sigma, Sequence | np.ndarray):
+            object.__setattr__(self, "sigma", _floats(self.sigma))
+
+    def check(self, limits: Limits = DEFAULT_LIMITS) -> None:
+        p = "ExplorationControl"
+        check_int(self.version, f"{p}.version", 1, U64_MAX)
+        if not isinstance(self.sigma, tuple):
+            raise ProtocolError(f"{p}.sigma", "a list of numbers", type(self.sigma).__name__)
+        _at_most(len(self.sigma), limits.max_actors, f"{p}.sigma", "actors")
+        for g, s in enumerate(self.sigma):
+            check_float(s, f"{p}.sigma[{g}]", 0.0)
+        check_optional_float(self.epsilon, f"{p}.epsilon", 0.0, 1.0)
+        for name in ("eval_weights_version", "eval_update_count", "eval_global_episode"):
+            if getattr(self, name) is not None:
+                check_int(getattr(self, name), f"{p}.{name}", 0, U64_MAX)
+        check_optional_float(self.time_s, f"{p}.time_s")
+
+
+@dataclass(frozen=True)
+class EvalResult(Message):
+    """One periodic test (10 episodes in the thesis) of the current weights.
+
+    ``kind="basic"``: each actor is tested on its own skill and
+    ``actor_reward_per_action[g]`` is its average reward per action (the p_g of eq 5.3).
+    ``kind="compound"``: the whole agent on the scenario; ``success_rate`` is required.
+    ``details`` holds any further flat name → number results an evaluator reports.
+    """
+
+    SCHEMA: ClassVar[str] = schema_name("EvalResult")
+
+    kind: Literal["basic", "compound"]
+    episodes: int
+    weights_version: int
+    update_count: int
+    global_episode: int
+    reward_mean: float
+    reward_std: float
+    steps_mean: float
+    success_rate: float | None = None
+    actor_reward_per_action: tuple[float, ...] = ()
+    scenario: str | None = None
+    evaluator: str | None = None
+    time_s: float | None = None
+    details: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.actor_reward_per_action, Sequence | np.ndarray):
+            values = _floats(self.actor_reward_per_action)
+            object.__setattr__(self, "actor_reward_per_action", values)
+        if isinstance(self.details, Mapping):
+            object.__setattr__(self, "details", dict(self.details))
+
+    def check(self, limits: Limits = DEFAULT_LIMITS) -> None:
+        p = "EvalResult"
+        if self.kind not in ("basic", "compound"):
+            raise ProtocolError(f"{p}.kind", "'basic' or 'compound'", repr(self.kind)[:80])
+        check_int(self.episodes, f"{p}.episodes", 1)
+        check_int(self.weights_version, f"{p}.weights_version", 0, U64_MAX)
+        check_int(self.update_count, f"{p}.update_count", 0, U64_MAX)
+        check_int(self.global_episode, f"{p}.global_episode", 0, U64_MAX)
+        check_float(self.reward_mean, f"{p}.reward_mean")
+        check_float(self.reward_std, f"{p}.reward_std", 0.0)
+        check_float(self.steps_mean, f"{p}.steps_mean", 0.0)
+        check_optional_float(self.success_rate, f"{p}.success_rate", 0.0, 1.0)
+        if self.kind == "compound" and self.success_rate is None:
+            raise ProtocolError(f"{p}.success_rate", "a rate in [0, 1] for a compound test")
+        if not isinstance(self.actor_reward_per_action, tuple):
+            raise ProtocolError(f"{p}.actor_reward_per_action", "a list of numbers")
+        _at_most(
+            len(self.actor_reward_per_action),
+            limits.max_actors,
+            f"{p}.actor_reward_per_action",
+            "actors",
+        )
+        if self.kind == "basic" and not self.actor_reward_per_action:
+            raise ProtocolError(
+                f"{p}.actor_reward_per_action", "one value per actor for a basic test"
+            )
+        for g, r in enumerate(self.actor_reward_per_action):
+            check_float(r, f"{p}.actor_reward_per_action[{g}]")
+        for name in ("scenario", "evaluator"):
+            value = getattr(self, name)
+            if value is not None and (
+                not isinstance(value, str) or len(value) > limits.max_string_len
+            ):
+                raise ProtocolError(
+                    f"{p}.{name}", f"null or a string of ≤ {limits.max_string_len} characters"
+                )
+        check_optional_float(self.time_s, f"{p}.time_s")
+        _check_number_map(self.details, f"{p}.details", limits, allow_none=False)
+
+
+def _check_number_map(values: Any, path: str, limits: Limits, *, allow_none: bool) -> int:
+    if not isinstance(values, Mapping):
+        raise ProtocolError(path, "an object of name → number", type(values).__name__)
+    _at_most(len(values), limits.max_metrics, path, "entries")
+    for name, v in values.items():
+        if not isinstance(name, str) or not 0 < len(name) <= limits.max_name_len:
+            raise ProtocolError(
+                f"{path}", f"names of 1..{limits.max_name_len} characters", repr(name)[:80]
+            )
+        if v is None and allow_none:
+            continue
+        check_float(v, f"{path}[{name!r}]")
+    return len(values)
+
+
+@dataclass(frozen=True)
+class Metrics(Message):
+    """One service instance's counters (monotone totals) and gauges (current values).
+
+    A gauge that is not a finite number (a NaN loss) travels as ``None``/``null``:
+    JSON has no NaN, and the information "it is not finite" must not be lost.
+    """
+
+    SCHEMA: ClassVar[str] = schema_name("Metrics")
+
+    service: str
+    instance: str
+    run: str
+    time_s: float
+    counters: Mapping[str, float] = field(default_factory=dict)
+    gauges: Mapping[str, float | None] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.counters, Mapping):
+            object.__setattr__(self, "counters", dict(self.counters))
+        if isinstance(self.gauges, Mapping):
+            gauges = {
+                k: None if isinstance(v, float | np.floating) and not math.isfinite(v) else v
+                for k, v in self.gauges.items()
+            }
+            object.__setattr__(self, "gauges", gauges)
+
+    def check(self, limits: Limits = DEFAULT_LIMITS) -> None:
+        p = "Metrics"
+        check_name(self.service, f"{p}.service")
+        check_name(self.instance, f"{p}.instance")
+        check_name(self.run, f"{p}.run")
+        check_float(self.time_s, f"{p}.time_s")
+        n = _check_number_map(self.counters, f"{p}.counters", limits, allow_none=False)
+        n += _check_number_map(self.gauges, f"{p}.gauges", limits, allow_none=True)
+        _at_most(n, limits.max_metrics, p, "counters and gauges together")
+
+
+MESSAGE_TYPES: tuple[type[Message], ...] = (
+    ExperienceBatch,
+    Weights,
+    LearnerStatus,
+    ExplorationControl,
+    EvalResult,
+    Metrics,
+)
+BY_SCHEMA: dict[str, type[Message]] = {cls.SCHEMA: cls for cls in MESSAGE_TYPES}

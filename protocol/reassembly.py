@@ -1,0 +1,211 @@
+"""The receiving side of experience: messages in, (s_t, a_t, r_t, s_t+1) out.
+
+``FrameStore`` keeps the most recent frames of every simulator in one preallocated
+ring (bounded memory, oldest evicted first) addressed by ``(source, frame id)``, where
+a source is ``(sim, incarnation)``. ``Reassembler`` feeds each ExperienceBatch's new
+frames into it, counts lost and duplicated messages by sequence number, and returns the
+batch's transitions with the k-frame stacks of s_t and s_t+1 rebuilt as
+``(n, k, H, W)`` uint8 images (oldest frame first, CONTRACTS.md).
+
+The learner's replay can use ``FrameStore`` directly to keep each frame once. A store
+of capacity C keeps every frame still referenced by the last N transitions when
+C ≥ 2 · (N + (k − 1) · number of simulators): a transition brings at most two new
+frames (the reset frame and the next frame) and refers back at most k − 1 frames of its
+own simulator (PROTOCOL.md §Frame ids).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Hashable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from protocol.errors import ProtocolError
+from protocol.messages import ExperienceBatch
+
+Source = tuple[str, int]
+"""(sim id, incarnation): the scope in which frame ids and sequence numbers are unique."""
+
+
+class FrameStore:
+    """A bounded ring of frames addressed by ``(source, frame_id)``.
+
+    The pixel array is allocated once, at the first ``put``, as ``(capacity, H, W)``
+    uint8; all frames must share that shape.
+    """
+
+    def __init__(self, capacity: int, frame_shape: tuple[int, int] | None = None) -> None:
+        if capacity < 1:
+            raise ValueError(f"capacity must be >= 1, got {capacity}")
+        self.capacity = capacity
+        self.frame_shape = frame_shape
+        self.pixels: np.ndarray | None = None
+        self._index: dict[tuple[Hashable, int], int] = {}
+        self._key_at: list[tuple[Hashable, int] | None] = [None] * capacity
+        self._cursor = 0
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def put(self, source: Hashable, ids: np.ndarray, frames: np.ndarray) -> np.ndarray:
+        """Store ``frames[i]`` as ``(source, ids[i])``, evicting the oldest; return the slots."""
+        ids = np.asarray(ids, dtype=np.int64)
+        m = len(ids)
+        if m == 0:
+            return np.zeros(0, dtype=np.int64)
+        shape = tuple(frames.shape[1:])
+        if self.pixels is None:
+            self.frame_shape = self.frame_shape or shape  # type: ignore[assignment]
+            self.pixels = np.zeros((self.capacity, *self.frame_shape), dtype=np.uint8)
+        if shape != tuple(self.frame_shape or ()):
+            raise ProtocolError(
+                "ExperienceBatch.frames", f"frames of shape {self.frame_shape}", f"{shape}"
+            )
+        if m > self.capacity:  # only the newest `capacity` frames can be kept
+            ids, frames, m = ids[-self.capacity :], frames[-self.capacity :], self.capacity
+        slots = (self._cursor + np.arange(m)) % self.capacity
+        for slot, frame_id in zip(slots.tolist(), ids.tolist(), strict=True):
+            old = self._key_at[slot]
+            if old is not None:
+                self._index.pop(old, None)
+            key = (source, frame_id)
+            self._index[key] = slot
+            self._key_at[slot] = key
+        self.pixels[slots] = frames
+        self._cursor = int(slots[-1] + 1) % self.capacity
+        return slots
+
+    def slots(self, source: Hashable, ids: np.ndarray) -> np.ndarray:
+        """The slot of each ``(source, id)`` (same shape as ``ids``), -1 where not held."""
+        ids = np.asarray(ids, dtype=np.int64)
+        if ids.size == 0:
+            return np.zeros(ids.shape, dtype=np.int64)
+        unique, inverse = np.unique(ids, return_inverse=True)
+        index = self._index
+        found = np.fromiter(
+            (index.get((source, i), -1) for i in unique.tolist()), np.int64, len(unique)
+        )
+        return found[inverse].reshape(ids.shape)
+
+    def gather(self, slots: np.ndarray) -> np.ndarray:
+        """The frames at ``slots`` (any shape), as a new ``(*slots.shape, H, W)`` array."""
+        if self.pixels is None:
+            raise LookupError("the frame store holds no frames yet")
+        return self.pixels[slots]
+
+
+@dataclass(frozen=True, eq=False)
+class Transitions:
+    """Reassembled transitions of one batch (names and dtypes of ``agents.common.batch.Batch``).
+
+    ``image``/``next_image`` are ``(n, k, H, W)`` uint8 (oldest frame first), or None in
+    the image-free variant.
+    """
+
+    sim: str
+    image: np.ndarray | None
+    sensors: np.ndarray
+    action: np.ndarray
+    actor: np.ndarray
+    rewards: np.ndarray
+    meta_reward: np.ndarray
+    next_image: np.ndarray | None
+    next_sensors: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    event: tuple[str | None, ...]
+    episode: np.ndarray
+    step: np.ndarray
+    weights_version: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.sensors.shape[0])
+
+
+@dataclass
+class ReassemblyStats:
+    """Running counts; ``lost_messages`` counts sequence gaps after a source's first message."""
+
+    messages: int = 0
+    transitions: int = 0
+    lost_messages: int = 0
+    duplicate_messages: int = 0
+    missing_frame_transitions: int = 0
+    per_source_next_seq: OrderedDict[Source, int] = field(default_factory=OrderedDict)
+
+
+class Reassembler:
+    """Turns a stream of ExperienceBatch messages (from any number of simulators) into Transitions.
+
+    Sequence numbers are tracked per ``(sim, incarnation)``: a gap counts as lost
+    messages, a repeat (or an older one) is a duplicate and is dropped whole. A
+    transition whose frames are not all in the store (evicted, or sent in a lost
+    message) is dropped and counted in ``missing_frame_transitions``; nothing raises for
+    a well-formed message.
+    """
+
+    MAX_SOURCES = 4096
+
+    def __init__(self, frame_capacity: int = 10_000, frame_shape: tuple[int, int] | None = None):
+        self.frames = FrameStore(frame_capacity, frame_shape)
+        self.stats = ReassemblyStats()
+
+    def ingest(self, batch: ExperienceBatch) -> Transitions:
+        """Store the batch's frames and return its transitions with stacked images."""
+        source: Source = (batch.sim, int(batch.incarnation))
+        st = self.stats
+        expected = st.per_source_next_seq.get(source)
+        if expected is not None and batch.seq < expected:
+            st.duplicate_messages += 1
+            return self._select(batch, np.zeros(len(batch), dtype=bool), None, None)
+        self.frames.put(source, batch.frame_ids, batch.frames)  # raises on a frame-shape change
+        if expected is not None:
+            st.lost_messages += batch.seq - expected
+        st.per_source_next_seq[source] = batch.seq + 1
+        st.per_source_next_seq.move_to_end(source)
+        while len(st.per_source_next_seq) > self.MAX_SOURCES:
+            st.per_source_next_seq.popitem(last=False)
+        st.messages += 1
+        n, k = len(batch), batch.frame_stack
+        if n == 0 or k == 0:
+            keep = np.ones(n, dtype=bool)
+            st.transitions += n
+            return self._select(batch, keep, None, None)
+        slots = self.frames.slots(source, np.concatenate([batch.stack, batch.next_stack], axis=1))
+        keep = (slots >= 0).all(axis=1)
+        st.missing_frame_transitions += int(n - keep.sum())
+        st.transitions += int(keep.sum())
+        kept = slots[keep]
+        return self._select(
+            batch, keep, self.frames.gather(kept[:, :k]), self.frames.gather(kept[:, k:])
+        )
+
+    @staticmethod
+    def _select(
+        batch: ExperienceBatch,
+        keep: np.ndarray,
+        image: np.ndarray | None,
+        next_image: np.ndarray | None,
+    ) -> Transitions:
+        if batch.frame_stack and image is None:  # nothing kept: empty stacks of the right shape
+            h, w = batch.frames.shape[1:] if len(batch.frames) else (0, 0)
+            image = next_image = np.zeros((0, batch.frame_stack, h, w), dtype=np.uint8)
+        return Transitions(
+            sim=batch.sim,
+            image=image,
+            sensors=batch.sensors[keep],
+            action=batch.action[keep],
+            actor=batch.actor[keep],
+            rewards=batch.rewards[keep],
+            meta_reward=batch.meta_reward[keep],
+            next_image=next_image,
+            next_sensors=batch.next_sensors[keep],
+            terminated=batch.terminated[keep],
+            truncated=batch.truncated[keep],
+            event=tuple(e for e, kept in zip(batch.event, keep.tolist(), strict=True) if kept),
+            episode=batch.episode[keep],
+            step=batch.step[keep],
+            weights_version=batch.weights_version[keep],
+        )

@@ -1,0 +1,201 @@
+"""The example Zenoh configs for TLS, user/password and access control load and work.
+
+Each example is used as shipped, except that its placeholder paths (``/etc/hddpg/zenoh/``)
+point to files made here at test time — certificates from ``openssl``, a password
+dictionary — and endpoints are overridden to free loopback ports, exactly as a
+deployment overrides them with ``--zenoh-listen`` / ``--zenoh-connect``.
+"""
+
+import json
+import queue
+import subprocess
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from protocol.errors import SessionError
+from protocol.session import SessionConfig, build_zenoh_config, free_tcp_port, open_session
+from protocol.streams import has_subscribers
+
+CONFIGS = Path(__file__).resolve().parents[2] / "protocol" / "configs"
+PLACEHOLDER = "/etc/hddpg/zenoh/"
+
+
+def localized(name, directory):
+    """A copy of an example config whose placeholder paths point into ``directory``."""
+    text = (CONFIGS / name).read_text().replace(PLACEHOLDER, f"{directory}/")
+    path = Path(directory) / name
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in CONFIGS.glob("*.json5")))
+def test_every_example_config_loads_and_keeps_multicast_off(name):
+    conf = zenoh.Config.from_file(str(CONFIGS / name))
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    built = build_zenoh_config(SessionConfig(config_file=str(CONFIGS / name)))
+    assert json.loads(built.get_json("mode")) in ("router", "client")
+
+
+def test_there_is_an_example_for_tls_user_password_and_access_control():
+    names = {p.name for p in CONFIGS.glob("*.json5")}
+    assert {"router_tls.json5", "client_tls.json5", "router_usrpwd.json5", "client_usrpwd.json5",
+            "router_acl.json5"} <= names  # fmt: skip
+
+
+def client(config_file, endpoint, user=None, password=None):
+    conf = build_zenoh_config(
+        SessionConfig(mode="client", connect=(endpoint,), config_file=config_file)
+    )
+    if user is not None:
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as e:
+        raise SessionError(str(e)) from None
+
+
+def exchange(sender, receiver, key, wait_until):
+    """True when a put from ``sender`` on ``key`` reaches ``receiver``."""
+    inbox = queue.Queue()
+    receiver.declare_subscriber(key, inbox.put)
+    pub = sender.declare_publisher(key)
+    wait_until(lambda: has_subscribers(pub), what=f"a subscriber on {key}")
+    pub.put(b"hello")
+    return inbox.get(timeout=10).payload.to_bytes() == b"hello"
+
+
+class Opened(list):
+    def add(self, session):
+        self.append(session)
+        return session
+
+
+@pytest.fixture
+def opened():
+    """Sessions opened by a test, closed at teardown even when the test fails."""
+    sessions = Opened()
+    yield sessions
+    for s in reversed(sessions):
+        s.close()
+
+
+@pytest.fixture
+def credentials(tmp_path):
+    (tmp_path / "credentials.txt").write_text(
+        "sim:sim-secret\nlearner:learner-secret\nviewer:viewer-secret\n"
+    )
+    return tmp_path
+
+
+def test_user_password_router_admits_known_users_only(credentials, wait_until, opened):
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    router_cfg = SessionConfig(
+        config_file=localized("router_usrpwd.json5", credentials), listen=(endpoint,)
+    )
+    opened.append(open_session(router_cfg))
+    client_file = str(CONFIGS / "client_usrpwd.json5")
+    sim = opened.add(client(client_file, endpoint, "sim", "sim-secret"))
+    learner = opened.add(client(client_file, endpoint, "learner", "learner-secret"))
+    assert exchange(sim, learner, "hddpg/v1/sec/experience/sim-0", wait_until)
+    with pytest.raises(SessionError):
+        client(client_file, endpoint, "sim", "wrong")
+    with pytest.raises(SessionError):
+        client(client_file, endpoint, "mallory", "sim-secret")
+    with pytest.raises(SessionError):
+        open_session(SessionConfig(mode="client", connect=(endpoint,)))  # no credentials
+
+
+def openssl(*args, cwd):
+    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True, timeout=60)
+
+
+def make_ca_and_router_cert(directory, ca_name="ca"):
+    """A throw-away CA and a router certificate for localhost (EC P-256), made with openssl."""
+    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
+    openssl("req", "-x509", *ec, "-keyout", f"{ca_name}.key.pem", "-out", f"{ca_name}.pem",
+            "-days", "2", "-subj", "/CN=hddpg test CA", cwd=directory)  # fmt: skip
+    openssl("req", *ec, "-keyout", "router.key.pem", "-out", "router.csr", "-subj", "/CN=localhost",
+            cwd=directory)  # fmt: skip
+    (Path(directory) / "ext.cnf").write_text(
+        "subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n"
+        "keyUsage=digitalSignature\nextendedKeyUsage=serverAuth,clientAuth\n"
+    )
+    ca = ["-CA", f"{ca_name}.pem", "-CAkey", f"{ca_name}.key.pem", "-CAcreateserial"]
+    openssl("x509", "-req", "-in", "router.csr", *ca, "-out", "router.pem", "-days", "2",
+            "-extfile", "ext.cnf", cwd=directory)  # fmt: skip
+
+
+def test_tls_router_and_client_configs_talk_and_an_unknown_ca_is_refused(
+    tmp_path, wait_until, opened
+):
+    make_ca_and_router_cert(tmp_path)
+    other = tmp_path / "other"
+    other.mkdir()
+    make_ca_and_router_cert(other)
+    endpoint = f"tls/localhost:{free_tcp_port()}"
+    router_cfg = SessionConfig(
+        config_file=localized("router_tls.json5", tmp_path), listen=(endpoint,)
+    )
+    opened.append(open_session(router_cfg))
+    client_file = localized("client_tls.json5", tmp_path)
+    a, b = opened.add(client(client_file, endpoint)), opened.add(client(client_file, endpoint))
+    assert exchange(a, b, "hddpg/v1/sec/weights", wait_until)
+    untrusting = localized("client_tls.json5", other)  # trusts another CA
+    with pytest.raises(SessionError):
+        client(untrusting, endpoint)
+    with pytest.raises(SessionError):  # plain TCP to a TLS port
+        open_session(SessionConfig(mode="client", connect=(endpoint.replace("tls/", "tcp/"),)))
+
+
+def test_access_control_lets_each_role_do_only_its_part(credentials, wait_until, opened):
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    router_cfg = SessionConfig(
+        config_file=localized("router_acl.json5", credentials), listen=(endpoint,)
+    )
+    opened.append(open_session(router_cfg))
+    client_file = str(CONFIGS / "client_usrpwd.json5")
+    learner = opened.add(client(client_file, endpoint, "learner", "learner-secret"))
+    sim = opened.add(client(client_file, endpoint, "sim", "sim-secret"))
+    viewer = opened.add(client(client_file, endpoint, "viewer", "viewer-secret"))
+    got, viewer_got = queue.Queue(), queue.Queue()
+    learner.declare_subscriber("hddpg/v1/acl/experience/*", got.put)
+    viewer.declare_subscriber("hddpg/v1/acl/metrics/**", viewer_got.put)
+    sim_pub = sim.declare_publisher("hddpg/v1/acl/experience/sim-0")
+    viewer_pub = viewer.declare_publisher("hddpg/v1/acl/experience/sim-0")
+    wait_until(lambda: has_subscribers(sim_pub), what="the learner's subscription at the sim")
+    assert not has_subscribers(viewer_pub)  # the router hides the learner from a viewer
+    viewer.put("hddpg/v1/acl/experience/sim-0", b"from-viewer")  # and denies its put
+    sim_pub.put(b"from-sim")  # sent after the viewer's, over the same router
+    assert got.get(timeout=10).payload.to_bytes() == b"from-sim"
+    assert got.empty()
+    sim_metrics = sim.declare_publisher("hddpg/v1/acl/metrics/sim/sim-0")
+    wait_until(lambda: has_subscribers(sim_metrics), what="the viewer's subscription at the sim")
+    sim_metrics.put(b"sim-metrics")
+    assert viewer_got.get(timeout=10).payload.to_bytes() == b"sim-metrics"
+    sim_weights = sim.declare_publisher("hddpg/v1/acl/weights")
+    assert not has_subscribers(sim_weights)  # a sim cannot publish weights ...
+    sim_got = queue.Queue()
+    sim.declare_subscriber("hddpg/v1/acl/weights", sim_got.put)
+    learner_weights = learner.declare_publisher("hddpg/v1/acl/weights")
+    wait_until(lambda: has_subscribers(learner_weights), what="the sim's weights subscription")
+    learner_weights.put(b"weights-v1")  # ... but receives the learner's
+    assert sim_got.get(timeout=10).payload.to_bytes() == b"weights-v1"
+    learner.declare_queryable(
+        "hddpg/v1/acl/weights/latest", lambda q: q.reply("hddpg/v1/acl/weights/latest", b"latest")
+    )
+    replies = []
+    wait_until(
+        lambda: (
+            replies.extend(
+                r.ok.payload.to_bytes()
+                for r in sim.get("hddpg/v1/acl/weights/latest", timeout=1)
+                if r.ok
+            )
+            or replies
+        ),
+        what="a reply from weights/latest",
+    )
+    assert replies[0] == b"latest"
