@@ -408,6 +408,8 @@ class LearnerStatus(Message):
     weights_version: int
     replay_capacity: int | None = None
     time_s: float | None = None
+    episodes: int | None = None
+    """Global training episodes so far (episode ends received from all simulators)."""
 
     @property
     def credit(self) -> int:
@@ -424,6 +426,8 @@ class LearnerStatus(Message):
         if self.replay_capacity is not None:
             check_int(self.replay_capacity, f"{p}.replay_capacity")
         check_optional_float(self.time_s, f"{p}.time_s")
+        if self.episodes is not None:
+            check_int(self.episodes, f"{p}.episodes")
 
 
 @dataclass(frozen=True)

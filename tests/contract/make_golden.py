@@ -78,6 +78,7 @@ def golden_messages() -> dict[str, Message]:
             weights_version=3,
             replay_capacity=1000000,
             time_s=1700000001.5,
+            episodes=40,
         ),
         "ExplorationControl": ExplorationControl(
             version=2,

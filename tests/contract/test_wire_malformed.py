@@ -79,6 +79,14 @@ def test_unknown_fields_are_ignored_at_every_level():
     assert LearnerStatus.decode(pack("LearnerStatus", status)) == GOLDEN["LearnerStatus"]
 
 
+def test_status_from_a_sender_without_episodes_decodes_with_none():
+    status = wire("LearnerStatus")
+    del status["episodes"]  # optional: added within v1, older senders leave it out
+    got = LearnerStatus.decode(pack("LearnerStatus", status))
+    assert got.episodes is None
+    assert got.update_count == GOLDEN["LearnerStatus"].update_count
+
+
 def mutate_experience(change):
     obj = wire("ExperienceBatch")
     change(obj)
@@ -431,6 +439,12 @@ JSON_CASES = {
         lambda o: o.update(transitions_inserted="5"),
         "LearnerStatus.transitions_inserted",
         "an integer",
+    ),
+    "status: a negative episode count": (
+        LearnerStatus,
+        lambda o: o.update(episodes=-1),
+        "LearnerStatus.episodes",
+        "in [0,",
     ),
     "control: epsilon above 1": (
         ExplorationControl,
