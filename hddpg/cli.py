@@ -28,6 +28,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "write top-down trajectory and camera pictures of a scenario",
     ),
     "params": ("agents.params", "print the parameter-count table against the thesis's figures"),
+    "up": ("services.up", "run an experiment: router, learner, simulators, evaluator, live view"),
+    "watch": ("services.watch", "print a run's metrics and evaluation results as they arrive"),
+    "learner": ("services.learner.__main__", "start the learner service of a run"),
+    "sim": ("services.sim.__main__", "start one simulator of a run"),
+    "evaluator": ("services.evaluator.__main__", "start the evaluator service of a run"),
 }
 
 

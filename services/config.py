@@ -1,0 +1,393 @@
+"""The experiment file: one TOML file per experiment, one frozen dataclass per table.
+
+```toml
+[run]        # id, seed, episodes to stop after, runs folder
+[agent]      # algorithm = "hddpg" | "multi_ddpg" | "ddpg" | "dqn", then that algorithm's
+             # config fields (agents/<algo>/config.py; defaults are the thesis's tables)
+[env]        # scenario = "ApproachObject" ..., then services.sim.EnvConfig fields
+[learner]    # replay, rate limiter, weights publication, checkpoints
+[sim]        # simulator processes: how many, transitions per message
+[evaluator]  # the 10-episode tests
+[zenoh]      # protocol.session.SessionConfig, for services started by themselves
+[limits]     # protocol.limits.Limits
+```
+
+Every table is read strictly (``hddpg.config.from_mapping``): an unknown key or a wrong
+type is a ``ConfigError`` naming ``table.key``. ``load_experiment`` also checks that the
+parts fit together (the agent has one actor per task of the scenario, the frame stack
+matches) by asking the environment itself, so a bad file fails before any process starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from agents.common.spec import ObsSpec
+from agents.registry import algorithm, load_config
+from hddpg.config import from_mapping, load_toml
+from hddpg.errors import ConfigError
+from protocol.keys import validate_name
+from protocol.limits import Limits
+from protocol.session import SessionConfig
+from services.sim.config import EnvConfig
+from services.sim.registry import COMPOUND_SCENARIOS, scenario_name
+
+TABLES = ("run", "agent", "env", "learner", "sim", "evaluator", "zenoh", "limits")
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """[run]: which run, its seed, and when it is done.
+
+    ``id``: the run id (a key chunk, PROTOCOL.md §Keys); ``hddpg up`` appends a time
+    stamp to it for a new run unless ``--run`` names one. ``episodes``: global training
+    episodes (all simulators) after which ``hddpg up`` stops; None = the agent's
+    ``max_episodes`` (E_max, 5000 in Tables 4-1 and 5-1), or 5000. ``dir``: the folder
+    that holds run folders.
+    """
+
+    id: str = "run"
+    seed: int = 0
+    episodes: int | None = None
+    dir: str = "runs"
+
+    def __post_init__(self) -> None:
+        validate_name(self.id, "run.id")
+        if self.seed < 0:
+            raise ConfigError(f"run.seed: expected an integer >= 0, got {self.seed}")
+        if self.episodes is not None and self.episodes < 1:
+            raise ConfigError(f"run.episodes: expected a positive integer, got {self.episodes}")
+
+
+@dataclass(frozen=True)
+class LearnerSettings:
+    """[learner]: the one learner process.
+
+    ``None`` takes the agent config's value (its ``replay_capacity``, ``learning_starts``,
+    ``updates_per_step``), so the thesis's settings apply unless overridden here.
+
+    updates_per_insert: U, updates per inserted transition (thesis: 1, one update per
+        environment step); the rate limiter keeps it within a few percent.
+    min_replay: transitions in replay before the first update (at least a batch).
+    credit_slack: transitions granted beyond what U needs, so simulators keep stepping
+        while the learner updates; it bounds how far achieved U can sit below U.
+    frames_per_transition: camera frames kept per replay slot (each transition brings
+        one new frame, each episode one reset frame more: 1 + 1/episode length). Replay
+        memory is ``capacity × (transition + frames_per_transition × 4 KiB)``; with very
+        short episodes the frame ring fills first and replay holds fewer transitions.
+    publish_every_updates: K, weights are published every K updates.
+    status_period_s: the longest gap between two LearnerStatus messages; they also go
+        out whenever the credit limit grew by ``status_credit_step`` transitions (None:
+        ``[sim].batch_size``), at most every ``min_status_gap_s``.
+    checkpoint_every_s: T; also on shutdown. checkpoint_replay: also save replay (npz).
+    keep_checkpoints: complete checkpoints kept in the run folder (oldest deleted).
+    torch_threads: intra-op threads of the learner's torch (None: all cores but one).
+    device: torch device (None: cuda if available, else cpu).
+    queue_size: ExperienceBatch messages buffered between Zenoh and the learner thread.
+    """
+
+    replay_capacity: int | None = None
+    min_replay: int | None = None
+    updates_per_insert: float | None = None
+    credit_slack: int = 64
+    frames_per_transition: float = 1.1
+    publish_every_updates: int = 10
+    status_period_s: float = 0.5
+    status_credit_step: int | None = None
+    min_status_gap_s: float = 0.01
+    metrics_period_s: float = 1.0
+    checkpoint_every_s: float = 300.0
+    checkpoint_replay: bool = False
+    keep_checkpoints: int = 2
+    torch_threads: int | None = None
+    device: str | None = None
+    queue_size: int = 1024
+
+    def __post_init__(self) -> None:
+        _positive(self, "learner", "replay_capacity", "min_replay", "updates_per_insert")
+        _positive(self, "learner", "publish_every_updates", "status_period_s", "metrics_period_s")
+        _positive(self, "learner", "checkpoint_every_s", "keep_checkpoints", "torch_threads")
+        _positive(self, "learner", "queue_size", "frames_per_transition", "status_credit_step")
+        if self.credit_slack < 0 or self.min_status_gap_s < 0:
+            raise ConfigError("learner.credit_slack, learner.min_status_gap_s: expected >= 0")
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """[sim]: the simulator processes.
+
+    count: simulators ``hddpg up`` starts (more can join at any time).
+    batch_size: transitions per ExperienceBatch message (also sent at each episode end).
+    weights_timeout_s: how long a simulator waits for the first weights before it
+        gives up (it asks ``weights/latest`` again every few seconds meanwhile).
+    """
+
+    count: int = 2
+    batch_size: int = 16
+    weights_timeout_s: float = 120.0
+    metrics_period_s: float = 1.0
+    torch_threads: int = 1
+
+    def __post_init__(self) -> None:
+        _positive(self, "sim", "count", "batch_size", "weights_timeout_s", "metrics_period_s")
+        _positive(self, "sim", "torch_threads")
+
+
+@dataclass(frozen=True)
+class EvaluatorSettings:
+    """[evaluator]: the periodic tests of §3.6, §4.5, §5.5.
+
+    every_episodes: N, test after every N global training episodes.
+    at_start: also test the initial weights (global episode 0), the first point of
+        every learning curve.
+    episodes: independent test episodes per test (10 in the thesis), from random poses
+        seeded by the run seed and the test's global episode, without exploration noise.
+    basic: test each actor on its own basic task (average reward per action; the p_g of
+        eq 5.3). None: for every algorithm with actors of basic tasks (multi-DDPG,
+        h-DDPG, task DDPG).
+    compound: test the whole agent on the compound scenario (success rate, mean reward
+        ± std, mean steps). None: on compound scenarios for h-DDPG, DQN, meta DDPG.
+    """
+
+    every_episodes: int = 100
+    at_start: bool = True
+    episodes: int = 10
+    basic: bool | None = None
+    compound: bool | None = None
+    plots: bool = True
+    weights_timeout_s: float = 120.0
+    metrics_period_s: float = 1.0
+    torch_threads: int = 1
+
+    def __post_init__(self) -> None:
+        _positive(self, "evaluator", "every_episodes", "episodes", "weights_timeout_s")
+        _positive(self, "evaluator", "metrics_period_s", "torch_threads")
+
+
+@dataclass(frozen=True)
+class EnvSettings:
+    """[env]: the scenario and its ``EnvConfig``."""
+
+    scenario: str
+    config: EnvConfig
+
+    @property
+    def compound(self) -> bool:
+        return self.scenario in COMPOUND_SCENARIOS
+
+
+@dataclass(frozen=True)
+class AgentSettings:
+    """[agent]: the algorithm's name and its config dataclass."""
+
+    algorithm: str
+    config: Any
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """What the environment of an experiment looks like (read from a built env)."""
+
+    task_names: tuple[str, ...]
+    frame_stack: int
+    image: bool
+    sensor_dim: int
+    max_steps: int
+
+    @property
+    def obs_spec(self) -> ObsSpec:
+        return ObsSpec(frame_stack=self.frame_stack, image=self.image, sensor_dim=self.sensor_dim)
+
+    @property
+    def wire_frame_stack(self) -> int:
+        """k on the wire: 0 in the image-free variant (no frames are sent)."""
+        return self.frame_stack if self.image else 0
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One experiment file, parsed and checked."""
+
+    run: RunSettings
+    agent: AgentSettings
+    env: EnvSettings
+    learner: LearnerSettings
+    sim: SimSettings
+    evaluator: EvaluatorSettings
+    zenoh: SessionConfig
+    limits: Limits
+    source: str = ""
+    """The file's text (copied into the run folder)."""
+    env_spec: EnvSpec | None = None
+
+    # -- resolved values ---------------------------------------------------------------
+    @property
+    def episodes(self) -> int:
+        if self.run.episodes is not None:
+            return self.run.episodes
+        return int(getattr(self.agent.config, "max_episodes", 5000))
+
+    @property
+    def replay_capacity(self) -> int:
+        return self.learner.replay_capacity or int(self.agent.config.replay_capacity)
+
+    @property
+    def min_replay(self) -> int:
+        start = self.learner.min_replay
+        if start is None:
+            start = int(self.agent.config.learning_starts)
+        return max(start, int(self.agent.config.batch_size))
+
+    @property
+    def updates_per_insert(self) -> float:
+        u = self.learner.updates_per_insert
+        return float(u if u is not None else self.agent.config.updates_per_step)
+
+    @property
+    def n_actors(self) -> int:
+        return int(self.agent.config.n_actors)
+
+    @property
+    def balanced(self) -> bool:
+        return bool(getattr(self.agent.config, "balanced", False))
+
+    @property
+    def spec(self) -> EnvSpec:
+        if self.env_spec is None:
+            raise ConfigError("experiment: the environment spec was not resolved")
+        return self.env_spec
+
+    @property
+    def test_basic(self) -> bool:
+        """Whether the evaluator tests each actor on its own basic task."""
+        if self.evaluator.basic is not None:
+            return self.evaluator.basic
+        name, cfg = self.agent.algorithm, self.agent.config
+        return name in ("multi_ddpg", "hddpg") or (name == "ddpg" and cfg.reward == "task")
+
+    @property
+    def test_compound(self) -> bool:
+        """Whether the evaluator tests the compound task."""
+        if self.evaluator.compound is not None:
+            return self.evaluator.compound and self.env.compound
+        name, cfg = self.agent.algorithm, self.agent.config
+        uses_meta = name in ("hddpg", "dqn") or (name == "ddpg" and cfg.reward == "meta")
+        return self.env.compound and uses_meta
+
+    def basic_tasks(self) -> tuple[str, ...]:
+        """The task each tested actor is scored on, in actor order."""
+        if self.agent.algorithm == "ddpg":
+            return (self.spec.task_names[self.agent.config.task_index],)
+        return self.spec.task_names[: self.n_actors]
+
+
+def _positive(obj: object, table: str, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if value is not None and not value > 0:
+            raise ConfigError(f"{table}.{name}: expected a positive number, got {value!r}")
+
+
+def _table(data: Mapping[str, Any], name: str) -> dict[str, Any]:
+    value = data.get(name, {})
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"{name}: expected a table, got {type(value).__name__}")
+    return dict(value)
+
+
+def experiment_from_mapping(
+    data: Mapping[str, Any], *, source: str = "", resolve_env: bool = True
+) -> Experiment:
+    """Build and check an ``Experiment`` from a parsed TOML document."""
+    unknown = sorted(set(data) - set(TABLES))
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: unknown table (known tables: {', '.join(TABLES)})")
+    agent_table = _table(data, "agent")
+    name = agent_table.pop("algorithm", None)
+    if not isinstance(name, str):
+        raise ConfigError("agent.algorithm: expected one of ddpg, dqn, hddpg, multi_ddpg")
+    algorithm(name)  # a clear error for an unknown name
+    agent = AgentSettings(name, load_config(name, agent_table, where="agent"))
+    env_table = _table(data, "env")
+    scenario = env_table.pop("scenario", None)
+    if not isinstance(scenario, str):
+        raise ConfigError("env.scenario: expected a scenario name such as 'ApproachObject'")
+    env = EnvSettings(scenario_name(scenario), from_mapping(EnvConfig, env_table, where="env"))
+    exp = Experiment(
+        run=from_mapping(RunSettings, data.get("run"), where="run"),
+        agent=agent,
+        env=env,
+        learner=from_mapping(LearnerSettings, data.get("learner"), where="learner"),
+        sim=from_mapping(SimSettings, data.get("sim"), where="sim"),
+        evaluator=from_mapping(EvaluatorSettings, data.get("evaluator"), where="evaluator"),
+        zenoh=from_mapping(SessionConfig, data.get("zenoh"), where="zenoh"),
+        limits=from_mapping(Limits, data.get("limits"), where="limits"),
+        source=source,
+    )
+    if resolve_env:
+        exp = dataclasses.replace(exp, env_spec=read_env_spec(exp.env))
+        check_fits(exp)
+    return exp
+
+
+def load_experiment(path: str | Path, *, resolve_env: bool = True) -> Experiment:
+    """Read, parse and check an experiment file (``ConfigError`` with one line if bad)."""
+    path = Path(path)
+    data = load_toml(path)
+    return experiment_from_mapping(data, source=path.read_text(), resolve_env=resolve_env)
+
+
+def read_env_spec(env: EnvSettings) -> EnvSpec:
+    """Build the scenario's env once (≈ 50-400 ms) and read its task names and shapes."""
+    from services.sim.registry import make_env
+
+    e = make_env(env.scenario, env.config)
+    try:
+        u = e.unwrapped
+        sensors = e.observation_space["sensors"].shape[0]
+        return EnvSpec(
+            task_names=tuple(u.task_names),
+            frame_stack=int(u.frame_stack),
+            image=bool(env.config.image),
+            sensor_dim=int(sensors),
+            max_steps=int(u.max_steps),
+        )
+    finally:
+        e.close()
+
+
+def check_fits(exp: Experiment) -> None:
+    """The agent, the environment and the protocol limits agree (else ``ConfigError``)."""
+    spec, name, cfg = exp.spec, exp.agent.algorithm, exp.agent.config
+    tasks = len(spec.task_names)
+    if name in ("multi_ddpg", "hddpg") and cfg.n_actors != tasks:
+        raise ConfigError(
+            f"agent.n_actors: expected {tasks}, one actor per task of {exp.env.scenario} "
+            f"({', '.join(spec.task_names)}), got {cfg.n_actors}"
+        )
+    if name == "ddpg" and cfg.reward == "task" and not cfg.task_index < tasks:
+        raise ConfigError(f"agent.task_index: expected < {tasks} ({exp.env.scenario}'s tasks)")
+    if name == "ddpg" and cfg.reward == "meta" and not exp.env.compound:
+        raise ConfigError("agent.reward: 'meta' needs a compound scenario (env.scenario)")
+    if name == "dqn" and tasks < cfg.n_actors:
+        raise ConfigError(
+            f"env.scenario: DQN's {cfg.n_actors} fixed skills need a scenario with at least "
+            f"{cfg.n_actors} tasks (the compound scenarios), got {exp.env.scenario}"
+        )
+    if name == "dqn" and cfg.reward == "meta" and not exp.env.compound:
+        raise ConfigError("agent.reward: 'meta' needs a compound scenario (env.scenario)")
+    if exp.run.episodes is None and exp.episodes < 1:
+        raise ConfigError("run.episodes: expected a positive integer")
+    if spec.image and spec.frame_stack > exp.limits.max_frame_stack:
+        raise ConfigError(f"env.frame_stack: at most limits.max_frame_stack = {spec.frame_stack}")
+    if exp.min_replay > exp.replay_capacity:
+        raise ConfigError(
+            f"learner.min_replay: {exp.min_replay} exceeds the replay capacity "
+            f"{exp.replay_capacity}"
+        )
+    if exp.balanced and exp.agent.config.batch_size < exp.n_actors:
+        raise ConfigError("agent.batch_size: a balanced batch needs at least one per actor")

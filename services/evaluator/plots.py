@@ -1,0 +1,94 @@
+"""Learning curves of a run from its eval.jsonl, as the thesis draws them (Fig 4.3, 5.5).
+
+- basic: each actor's average reward per action on its task vs global episode;
+- compound: success rate (bars) and mean episode reward ± std (line, shaded) vs global
+  episode.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+
+def read_eval_log(path: Path) -> list[dict[str, Any]]:
+    """The results in ``eval.jsonl`` (lines that do not parse are skipped)."""
+    out = []
+    if not path.exists():
+        return out
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return out
+
+
+def plot_learning_curves(results: list[dict[str, Any]], out: Path, title: str = "") -> Path | None:
+    """Write the curves as a PNG; None when there is nothing to draw yet."""
+    basic = [r for r in results if r.get("kind") == "basic"]
+    compound = [r for r in results if r.get("kind") == "compound"]
+    panels = [p for p in (basic, compound) if p]
+    if not panels:
+        return None
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 3.6 * len(panels)), squeeze=False)
+    row = 0
+    if basic:
+        ax = axes[row][0]
+        row += 1
+        x = [r["global_episode"] for r in basic]
+        names = _task_names(basic[-1])
+        for g, name in enumerate(names):
+            y = [r["actor_reward_per_action"][g] for r in basic]
+            ax.plot(x, y, marker="o", ms=3, label=name)
+        ax.set_ylabel("reward per action")
+        ax.set_title("basic skills (each actor on its task, 10 test episodes)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, ncol=min(4, len(names)))
+    if compound:
+        ax = axes[row][0]
+        x = [r["global_episode"] for r in compound]
+        width = max(1.0, 0.6 * (min(_gaps(x)) if len(x) > 1 else 10.0))
+        ax.bar(x, [r["success_rate"] for r in compound], width=width, color="tab:green", alpha=0.4)
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel("success rate (bars)")
+        ax2 = ax.twinx()
+        mean = [r["reward_mean"] for r in compound]
+        std = [r["reward_std"] for r in compound]
+        ax2.plot(x, mean, color="tab:blue", marker="o", ms=3)
+        ax2.fill_between(
+            x, [m - s for m, s in zip(mean, std, strict=True)],
+            [m + s for m, s in zip(mean, std, strict=True)], color="tab:blue", alpha=0.15,
+        )  # fmt: skip
+        ax2.set_ylabel("mean reward ± std (line)")
+        scenario = compound[-1].get("scenario") or "compound task"
+        ax.set_title(f"{scenario} (10 test episodes)")
+        ax.grid(alpha=0.3)
+    axes[-1][0].set_xlabel("global training episode")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    tmp.replace(out)
+    return out
+
+
+def _task_names(result: dict[str, Any]) -> list[str]:
+    n = len(result["actor_reward_per_action"])
+    suffix = ".reward_per_action"
+    names = [k.removesuffix(suffix) for k in result.get("details", {}) if k.endswith(suffix)]
+    return names if len(names) == n else [f"actor {g}" for g in range(n)]
+
+
+def _gaps(x: list[float]) -> list[float]:
+    return [b - a for a, b in itertools.pairwise(x) if b > a] or [10.0]

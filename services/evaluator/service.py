@@ -1,0 +1,230 @@
+"""The evaluator service: the 10-episode tests of the latest weights, every N global
+training episodes (``[evaluator]``), in its own environment, without exploration noise.
+
+It follows ``learner/status`` for the global episode count (``LearnerStatus.episodes``)
+and ``weights`` (newest valid version; refused ones counted by reason), and for each due
+evaluation publishes the basic and/or compound EvalResult on ``eval/<instance>``,
+appends it to ``runs/<run>/eval.jsonl`` and redraws ``plots/learning_curves.png``. The
+learner turns each basic result's per-actor reward per action into σ_g (eq 5.3) for the
+simulators.
+
+Training continues while a test runs (the thesis paused it; here simulators keep
+stepping): each result names the weights version, update count and global episode it
+tested. If a test takes longer than N episodes of training, the missed points are
+skipped: the next test is at the next multiple of N.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import time
+from typing import Any
+
+import torch
+import zenoh
+
+from agents.registry import algorithm
+from protocol.errors import ProtocolError
+from protocol.messages import EvalResult, LearnerStatus
+from protocol.session import open_session
+from protocol.streams import declare_alive, declare_publisher, decode_sample
+from services.evaluator.plots import plot_learning_curves, read_eval_log
+from services.evaluator.testing import (
+    Evaluated,
+    StoppedError,
+    basic_result,
+    basic_test,
+    compound_result,
+    compound_test,
+    episode_seeds,
+)
+from services.inbox import Latest, WeightsInbox
+from services.runtime import (
+    MetricsReporter,
+    Rejects,
+    ServiceContext,
+    StopSignal,
+    reject_reason,
+)
+from services.sim.registry import make_env
+
+log = logging.getLogger("evaluator")
+
+
+def next_target(done: list[dict[str, Any]], every: int, at_start: bool) -> int:
+    """The global episode of the next evaluation, after those in ``done`` (eval.jsonl)."""
+    if not done:
+        return 0 if at_start else every
+    last = max(int(r.get("global_episode", 0)) for r in done)
+    return (last // every + 1) * every
+
+
+class EvaluatorService:
+    def __init__(self, ctx: ServiceContext, stop: StopSignal) -> None:
+        self.ctx, self.stop = ctx, stop
+        exp = ctx.experiment
+        self.settings = exp.evaluator
+        torch.set_num_threads(self.settings.torch_threads)
+        self.env = make_env(exp.env.scenario, exp.env.config)
+        self.policy = algorithm(exp.agent.algorithm).policy_cls(
+            exp.agent.config, exp.spec.obs_spec, device="cpu"
+        )
+        self.weights = WeightsInbox(log, exp.limits)
+        self.status = Latest()
+        self.rejects = Rejects(log, "message")
+        self.target = next_target(
+            read_eval_log(ctx.folder.eval_log), self.settings.every_episodes, self.settings.at_start
+        )
+        self.evaluations = 0
+        self._testing = False
+        self.test_s = 0.0
+        self.last: dict[str, EvalResult] = {}
+        self.tasks = [exp.spec.task_names.index(t) for t in exp.basic_tasks()]
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode_sample(sample, self.ctx.experiment.limits)
+            if not isinstance(msg, LearnerStatus):
+                raise ProtocolError("schema", "hddpg.v1.LearnerStatus", type(msg).__name__)
+        except ProtocolError as e:
+            self.rejects.count(reject_reason(e), e)
+            return
+        except Exception as e:
+            self.rejects.count("internal", repr(e))
+            return
+        self.status.offer(msg, True)
+
+    def run(self) -> int:
+        ctx, keys = self.ctx, self.ctx.keys
+        session = open_session(ctx.session)
+        declared: list[Any] = []
+        try:
+            declared.append(declare_alive(session, keys, "evaluator", ctx.instance))
+            self.publisher = declare_publisher(session, "eval", keys.eval(ctx.instance))
+            declared.append(self.publisher)
+            declared.append(session.declare_subscriber(keys.status, self._on_status))
+            declared.append(session.declare_subscriber(keys.weights, self.weights.on_sample))
+            self.metrics = MetricsReporter(session, ctx, self.settings.metrics_period_s)
+            log.info(
+                "evaluator %s of run %s: next test at global episode %d, every %d, %d episodes",
+                ctx.instance,
+                ctx.run_id,
+                self.target,
+                self.settings.every_episodes,
+                self.settings.episodes,
+            )
+            status: LearnerStatus | None = None
+            while not self.stop.is_set():
+                status = self.status.take() or status
+                episodes = status_episodes(status)
+                if episodes is not None and episodes >= self.target:
+                    self._evaluate(session, episodes)
+                else:
+                    self.stop.wait(0.1)
+                if self.metrics.due():
+                    self._publish_metrics()
+            self._publish_metrics()
+        finally:
+            for d in reversed(declared):
+                with contextlib.suppress(Exception):
+                    d.undeclare()
+            session.close()
+            self.env.close()
+        log.info("stopped after %d evaluations", self.evaluations)
+        return 0
+
+    def _evaluate(self, session: zenoh.Session, episodes: int) -> None:
+        exp = self.ctx.experiment
+        if self.weights.load_into(self.policy) is None and self.weights.version == 0:
+            self.weights.fetch(session, self.ctx.keys.weights_latest, timeout_s=2.0)
+            if self.weights.load_into(self.policy) is None:
+                log.info("waiting for weights")
+                self.stop.wait(0.5)
+                return
+        evaluated = Evaluated(
+            weights_version=self.weights.version,
+            update_count=self.weights.update_count,
+            global_episode=episodes,
+            scenario=exp.env.scenario,
+            evaluator=self.ctx.instance,
+        )
+        seeds = episode_seeds(exp.run.seed, episodes, self.settings.episodes)
+        t = time.monotonic()
+        self._testing = True
+        results: list[EvalResult] = []
+        try:
+            if exp.test_basic:
+                per_actor = basic_test(self.env, self.policy, self.tasks, seeds, self._poll)
+                results.append(basic_result(per_actor, exp.basic_tasks(), evaluated))
+            if exp.test_compound:
+                eps = compound_test(self.env, self.policy, seeds, self._poll)
+                results.append(compound_result(eps, evaluated))
+        except StoppedError:
+            return
+        finally:
+            self._testing = False
+        self.test_s = time.monotonic() - t
+        for result in results:
+            data = result.encode(exp.limits)
+            self.publisher.put(data)
+            with self.ctx.folder.eval_log.open("ab") as f:
+                f.write(data + b"\n")
+            self.last[result.kind] = result
+            log.info("%s", describe(result))
+        self.evaluations += 1
+        every = self.settings.every_episodes
+        latest = status_episodes(self.status.value) or episodes
+        self.target = (max(episodes, latest) // every + 1) * every  # missed points skipped
+        if self.settings.plots:
+            plot_learning_curves(
+                read_eval_log(self.ctx.folder.eval_log),
+                self.ctx.folder.plots / "learning_curves.png",
+                title=f"{exp.agent.algorithm} on {exp.env.scenario} (run {self.ctx.run_id})",
+            )
+
+    def _poll(self) -> bool:
+        """Between test steps: keep the metrics flowing; whether to abandon the test."""
+        if self.metrics.due():
+            self._publish_metrics()
+        return self.stop.is_set()
+
+    def _publish_metrics(self) -> None:
+        gauges: dict[str, float | None] = {
+            "weights_version": self.weights.version,
+            "next_test_episode": self.target,
+            "testing": float(self._testing),
+            "last_test_s": self.test_s,
+        }
+        if "compound" in self.last:
+            c = self.last["compound"]
+            gauges.update(success_rate=c.success_rate, reward_mean=c.reward_mean)
+        if "basic" in self.last:
+            for g, p in enumerate(self.last["basic"].actor_reward_per_action):
+                gauges[f"reward_per_action_{g}"] = p
+        counters = {
+            "evaluations": self.evaluations,
+            "weights_rejected": self.weights.rejects.total(),
+            **self.weights.rejects.as_counters("weights_rejected"),
+            **self.rejects.as_counters("rejected"),
+        }
+        self.metrics.publish(counters, gauges)
+
+
+def status_episodes(status: LearnerStatus | None) -> int | None:
+    """The global episode count a LearnerStatus carries (None: no status yet)."""
+    if status is None:
+        return None
+    return status.episodes
+
+
+def describe(result: EvalResult) -> str:
+    """One line for logs and ``hddpg watch``."""
+    head = f"{result.kind} test @ episode {result.global_episode} (v{result.weights_version})"
+    if result.kind == "compound":
+        return (
+            f"{head}: success {result.success_rate:.0%}, reward {result.reward_mean:.2f} ± "
+            f"{result.reward_std:.2f}, steps {result.steps_mean:.1f}"
+        )
+    p = ", ".join(f"{v:.2f}" for v in result.actor_reward_per_action)
+    return f"{head}: reward per action [{p}]"

@@ -1,0 +1,171 @@
+"""The periodic tests of the thesis (§3.6, §4.5, §5.5): independent episodes from random
+poses, without exploration noise, turned into EvalResult messages. No Zenoh here.
+
+- **basic**: each actor drives whole episodes on its own (``act(..., actor=g)``) and is
+  scored by its own task's reward, ``info["rewards"][task_g]``. Its figure is the
+  *average reward per action*: the task reward summed over the test's episodes divided
+  by the number of actions taken (our reading of "average reward per action"; a crash
+  punishment counts as one action's reward). These are the p_g of eq 5.3.
+- **compound**: the whole agent (h-DDPG's meta critic choosing greedily, DQN, DDPG)
+  on the scenario: success rate, mean episode reward (the scalar meta reward) ± its
+  standard deviation, mean steps.
+
+Every test of one evaluation uses the same start poses, seeded from the run seed and the
+evaluation's global episode (``episode_seeds``), so results are reproducible and the actors
+are compared on equal terms.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from protocol.messages import EvalResult
+from services.runtime import derive_seed
+from services.sim.units import thesis_to_env
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One test episode: scalar reward sum, steps, its last event, and the reward sum of
+    the task it was scored on (basic tests)."""
+
+    reward: float
+    steps: int
+    event: str | None
+    task_reward: float = 0.0
+
+    @property
+    def success(self) -> bool:
+        return self.event == "success"
+
+
+class StoppedError(Exception):
+    """The service is stopping: the test was abandoned and must not be published."""
+
+
+def episode_seeds(run_seed: int, global_episode: int, episodes: int) -> list[int]:
+    """The start-pose seeds of one evaluation (the same for every actor)."""
+    return [derive_seed(run_seed, "eval", int(global_episode), j) for j in range(episodes)]
+
+
+def run_episode(
+    env: Any,
+    policy: Any,
+    *,
+    seed: int,
+    actor: int | None = None,
+    task: int | None = None,
+    stop: Callable[[], bool] = lambda: False,
+) -> Episode:
+    """One noise-free episode from the pose ``seed`` draws; ``actor`` forces an actor."""
+    obs, _ = env.reset(seed=seed)
+    policy.begin_episode()
+    total, task_total, steps, event = 0.0, 0.0, 0, None
+    while True:
+        if stop():
+            raise StoppedError
+        decision = policy.act(obs, explore=False, actor=actor)
+        obs, reward, terminated, truncated, info = env.step(thesis_to_env(decision.action))
+        steps += 1
+        total += float(reward)
+        if task is not None:
+            task_total += float(info["rewards"][task])
+        event = info["event"]
+        if terminated or truncated:
+            return Episode(total, steps, event, task_total)
+
+
+def basic_test(
+    env: Any,
+    policy: Any,
+    tasks: Sequence[int],
+    seeds: Sequence[int],
+    stop: Callable[[], bool] = lambda: False,
+) -> list[list[Episode]]:
+    """Actor g (g = 0, 1, ...) scored on task ``tasks[g]``: episodes per actor."""
+    return [
+        [run_episode(env, policy, seed=s, actor=g, task=t, stop=stop) for s in seeds]
+        for g, t in enumerate(tasks)
+    ]
+
+
+def compound_test(
+    env: Any, policy: Any, seeds: Sequence[int], stop: Callable[[], bool] = lambda: False
+) -> list[Episode]:
+    return [run_episode(env, policy, seed=s, stop=stop) for s in seeds]
+
+
+@dataclass(frozen=True)
+class Evaluated:
+    """What was evaluated: the weights, when, where."""
+
+    weights_version: int
+    update_count: int
+    global_episode: int
+    scenario: str
+    evaluator: str
+
+
+def reward_per_action(episodes: Sequence[Episode]) -> float:
+    steps = sum(e.steps for e in episodes)
+    return sum(e.task_reward for e in episodes) / steps if steps else 0.0
+
+
+def basic_result(
+    per_actor: Sequence[Sequence[Episode]], task_names: Sequence[str], evaluated: Evaluated
+) -> EvalResult:
+    """The basic test as one EvalResult: ``actor_reward_per_action[g]`` is p_g;
+    ``reward_mean``/``reward_std`` over every episode's reward per action, all actors."""
+    p = [reward_per_action(eps) for eps in per_actor]
+    per_episode = [e.task_reward / e.steps for eps in per_actor for e in eps if e.steps]
+    steps = [e.steps for eps in per_actor for e in eps]
+    details: dict[str, float] = {}
+    for name, eps, pg in zip(task_names, per_actor, p, strict=True):
+        details[f"{name}.reward_per_action"] = pg
+        details[f"{name}.steps_mean"] = float(np.mean([e.steps for e in eps]))
+        details[f"{name}.crash_rate"] = float(np.mean([e.event == "crash" for e in eps]))
+    return EvalResult(
+        kind="basic",
+        episodes=len(per_actor[0]),
+        weights_version=evaluated.weights_version,
+        update_count=evaluated.update_count,
+        global_episode=evaluated.global_episode,
+        reward_mean=float(np.mean(per_episode)) if per_episode else 0.0,
+        reward_std=float(np.std(per_episode)) if per_episode else 0.0,
+        steps_mean=float(np.mean(steps)),
+        actor_reward_per_action=tuple(p),
+        scenario=evaluated.scenario,
+        evaluator=evaluated.evaluator,
+        time_s=time.time(),
+        details=details,
+    )
+
+
+def compound_result(episodes: Sequence[Episode], evaluated: Evaluated) -> EvalResult:
+    """The compound test: success rate, mean episode reward ± std, mean steps."""
+    rewards = [e.reward for e in episodes]
+    events = [e.event for e in episodes]
+    return EvalResult(
+        kind="compound",
+        episodes=len(episodes),
+        weights_version=evaluated.weights_version,
+        update_count=evaluated.update_count,
+        global_episode=evaluated.global_episode,
+        reward_mean=float(np.mean(rewards)),
+        reward_std=float(np.std(rewards)),
+        steps_mean=float(np.mean([e.steps for e in episodes])),
+        success_rate=float(np.mean([e.success for e in episodes])),
+        scenario=evaluated.scenario,
+        evaluator=evaluated.evaluator,
+        time_s=time.time(),
+        details={
+            "crash_rate": float(np.mean([ev == "crash" for ev in events])),
+            "timeout_rate": float(np.mean([ev == "time_limit" for ev in events])),
+            "stuck_rate": float(np.mean([ev == "stuck" for ev in events])),
+        },
+    )

@@ -1,0 +1,406 @@
+"""The learner service: ONE thread of learning wired to Zenoh (ARCHITECTURE.md §3).
+
+Zenoh's callback threads only decode messages (bounded by ``protocol.limits``) and
+``put_nowait`` them into bounded queues — a full queue drops and counts, and credit
+keeps it from filling. Everything else happens on the thread that calls ``run``:
+
+    loop: ingest every queued batch → apply evaluation results → update if the rate
+          limiter allows (else wait ≤ 50 ms for experience) → weights every K updates
+          → status (≤ every 0.5 s, and whenever credit grows) → metrics → checkpoint
+
+Streams (PROTOCOL.md §Streams): subscribes ``experience/*`` and ``eval/*``; publishes
+``weights`` and ``control/exploration`` through latched publishers (``.../latest``
+answered at once for late joiners), ``learner/status``, ``metrics/learner/<instance>``
+and holds ``alive/learner/<instance>``.
+
+The learner publishes ExplorationControl (PROTOCOL.md: learner → sims): σ_g by eq 5.3
+from each basic EvalResult's per-actor reward per action (``set_test_performance``,
+which also anneals the actors' learning rates, §5.2), and ε by the agent's schedule in
+global environment steps (republished as it moves by ≥ 0.01).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import queue
+import time
+from typing import Any
+
+import torch
+import zenoh
+
+from hddpg.errors import HddpgError
+from protocol.errors import ProtocolError
+from protocol.messages import (
+    EvalResult,
+    ExperienceBatch,
+    ExplorationControl,
+    LearnerStatus,
+    Weights,
+)
+from protocol.session import open_session
+from protocol.streams import LatchedPublisher, declare_alive, declare_publisher, decode_sample
+from services.learner.checkpoint import VersionReservation, load_newest, save_checkpoint
+from services.learner.core import LearnerCore
+from services.runtime import (
+    MetricsReporter,
+    RateMeter,
+    Rejects,
+    ServiceContext,
+    StopSignal,
+    derive_seed,
+    reject_reason,
+)
+
+log = logging.getLogger("learner")
+
+WAIT_FOR_EXPERIENCE_S = 0.05
+EPSILON_STEP = 0.01
+
+
+def default_torch_threads() -> int:
+    """All cores but one (simulators need some), at least one."""
+    return max(1, (os.cpu_count() or 2) - 1)
+
+
+class LearnerService:
+    def __init__(self, ctx: ServiceContext, stop: StopSignal) -> None:
+        self.ctx, self.stop = ctx, stop
+        exp = ctx.experiment
+        self.settings = exp.learner
+        torch.set_num_threads(self.settings.torch_threads or default_torch_threads())
+        torch.manual_seed(derive_seed(exp.run.seed, "learner"))
+        self.core = LearnerCore(
+            exp, device=self.settings.device, seed=derive_seed(exp.run.seed, "replay")
+        )
+        self.experience: queue.Queue[ExperienceBatch] = queue.Queue(self.settings.queue_size)
+        self.evals: queue.Queue[EvalResult] = queue.Queue(64)
+        self.rejected_experience = Rejects(log, "experience")
+        self.rejected_eval = Rejects(log, "eval result")
+        self.reservation = VersionReservation(ctx.folder.checkpoints / "reserved.json")
+        self.republish_restored = False
+        self.weights_published = 0
+        self.checkpoints_written = 0
+        self._last_epsilon: float | None = None
+        self._last_sigma: tuple[float, ...] | None = None
+        self._last_eval: EvalResult | None = None
+        self._status_limit = -(2**62)
+        self.credit_step = self.settings.status_credit_step or exp.sim.batch_size
+        self._next_status = 0.0
+        self._last_status = -1.0
+        self._next_checkpoint = time.monotonic() + self.settings.checkpoint_every_s
+        self._waiting_s = 0.0
+        self._busy_since = time.monotonic()
+        self._meters = {name: RateMeter() for name in ("updates", "inserts", "episodes")}
+        self._resume()
+
+    # -- start-up ----------------------------------------------------------------------
+    def _resume(self) -> None:
+        """Restore the newest complete checkpoint of the run folder, if there is one, and
+        choose the first weights version so versions rise strictly across restarts."""
+        ckpt = load_newest(self.ctx.folder.checkpoints)
+        state = ckpt.state if ckpt else {}
+        if ckpt is not None:
+            replay = ckpt.replay if self.settings.checkpoint_replay else None
+            try:
+                self.core.restore(state, replay)
+            except (ValueError, KeyError, HddpgError) as e:
+                raise HddpgError(f"cannot resume from {ckpt.path}: {e}") from None
+            log.info(
+                "resumed from %s: update %d, weights version %d, %d transitions, %d episodes",
+                ckpt.path.name,
+                self.core.update_count,
+                self.core.weights_version,
+                self.core.transitions_inserted,
+                self.core.episodes,
+            )
+        for name, version in (
+            ("weights", self.core.weights_version),
+            ("control", self.core.control_version),
+        ):
+            highest = self.reservation.highest(name)
+            unchanged = state.get("clean") and state.get("reserved", {}).get(name) == highest
+            if ckpt is not None and unchanged and name == "weights":
+                self.republish_restored = True  # nothing published since: same version again
+            elif highest > version:
+                setattr(self.core, f"{name}_version", highest)  # skip what may have been used
+            self.reservation.bump(name)
+
+    # -- Zenoh callbacks (decode and hand over only) ----------------------------------
+    def _on_experience(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode_sample(sample, self.ctx.experiment.limits)
+            key_sim = str(sample.key_expr).rsplit("/", 1)[-1]
+            if not isinstance(msg, ExperienceBatch):
+                raise ProtocolError("schema", "hddpg.v1.ExperienceBatch", type(msg).__name__)
+            if msg.sim != key_sim:
+                raise ProtocolError("ExperienceBatch.sim", f"the key's sim {key_sim!r}", msg.sim)
+        except ProtocolError as e:
+            self.rejected_experience.count(reject_reason(e), e)
+            return
+        except Exception as e:  # never let a message kill Zenoh's thread
+            self.rejected_experience.count("internal", repr(e))
+            return
+        try:
+            self.experience.put_nowait(msg)
+        except queue.Full:
+            self.rejected_experience.count("queue_full", f"{self.experience.maxsize} queued")
+
+    def _on_eval(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode_sample(sample, self.ctx.experiment.limits)
+            if not isinstance(msg, EvalResult):
+                raise ProtocolError("schema", "hddpg.v1.EvalResult", type(msg).__name__)
+            self.evals.put_nowait(msg)
+        except ProtocolError as e:
+            self.rejected_eval.count(reject_reason(e), e)
+        except queue.Full:
+            self.rejected_eval.count("queue_full")
+        except Exception as e:
+            self.rejected_eval.count("internal", repr(e))
+
+    # -- the loop ----------------------------------------------------------------------
+    def run(self) -> int:
+        ctx = self.ctx
+        session = open_session(ctx.session)
+        declared: list[Any] = []
+        try:
+            keys = ctx.keys
+            self.weights_pub = LatchedPublisher(session, keys, "weights")
+            self.control_pub = LatchedPublisher(session, keys, "control")
+            self.status_pub = declare_publisher(session, "status", keys.status)
+            self.metrics = MetricsReporter(session, ctx, self.settings.metrics_period_s)
+            declared += [self.weights_pub, self.control_pub, self.status_pub]
+            declared.append(session.declare_subscriber(keys.all_experience, self._on_experience))
+            declared.append(session.declare_subscriber(keys.all_eval, self._on_eval))
+            declared.append(declare_alive(session, keys, "learner", ctx.instance))
+            log.info(
+                "learner %s of run %s: %s on %s, replay %d (min %d), U = %g, session %s",
+                ctx.instance,
+                ctx.run_id,
+                ctx.experiment.agent.algorithm,
+                self.core.learner.device,
+                self.core.replay.capacity,
+                self.core.rate.min_size,
+                self.core.rate.updates_per_insert,
+                ctx.session.describe(),
+            )
+            self._publish_weights(restored=self.republish_restored)
+            self._publish_control(force=True)
+            self._publish_status(force=True)
+            while not self.stop.is_set():
+                self._step()
+            self._shutdown()
+        finally:
+            for d in reversed(declared):
+                with contextlib.suppress(Exception):  # already gone with a failing session
+                    d.undeclare()
+            session.close()
+        log.info("stopped")
+        return 0
+
+    def _step(self) -> None:
+        core = self.core
+        can_update = core.may_update()
+        self._ingest(wait_s=0.0 if can_update else WAIT_FOR_EXPERIENCE_S)
+        self._apply_evals()
+        if core.may_update():
+            core.update()
+            if core.update_count % self.settings.publish_every_updates == 0:
+                self._publish_weights()
+        self._publish_status()
+        if self.metrics.due():
+            self._publish_metrics()
+        self._publish_control()
+        if time.monotonic() >= self._next_checkpoint:
+            self._checkpoint(clean=False)
+
+    def _ingest(self, wait_s: float) -> None:
+        """Insert every queued batch; if none is queued, wait up to ``wait_s`` for one."""
+        try:
+            if wait_s > 0:
+                t = time.monotonic()
+                first = self.experience.get(timeout=wait_s)
+                self._waiting_s += time.monotonic() - t
+            else:
+                first = self.experience.get_nowait()
+        except queue.Empty:
+            if wait_s > 0:
+                self._waiting_s += wait_s
+            return
+        batch: ExperienceBatch | None = first
+        while batch is not None:
+            try:
+                self.core.ingest(batch)
+            except ProtocolError as e:
+                self.rejected_experience.count(reject_reason(e), e)
+            try:
+                batch = self.experience.get_nowait()
+            except queue.Empty:
+                batch = None
+
+    def _apply_evals(self) -> None:
+        while True:
+            try:
+                result = self.evals.get_nowait()
+            except queue.Empty:
+                return
+            if result.kind != "basic":
+                continue
+            p = result.actor_reward_per_action
+            if len(p) != self.core.learner.n_actors:
+                self.rejected_eval.count(
+                    "actors", f"{len(p)} actors, expected {self.core.learner.n_actors}"
+                )
+                continue
+            self.core.learner.set_test_performance(p)
+            self._last_eval = result
+            log.info(
+                "test performance p_g = %s at global episode %d", list(p), result.global_episode
+            )
+            self._publish_control(force=True)
+
+    # -- publications ------------------------------------------------------------------
+    def _publish_weights(self, *, restored: bool = False) -> None:
+        core = self.core
+        if restored:
+            version, updates, arrays = core.current_weights()
+        else:
+            version, updates, arrays = core.next_weights()
+        self.reservation.use("weights", version)
+        self.weights_pub.put(Weights(version, updates, arrays, time_s=time.time()))
+        self.weights_published += 1
+        self._publish_status(force=True)
+
+    def _publish_control(self, *, force: bool = False) -> None:
+        core = self.core
+        sigma, epsilon = core.exploration()
+        eps_moved = epsilon is not None and (
+            self._last_epsilon is None or abs(epsilon - self._last_epsilon) >= EPSILON_STEP
+        )
+        if not force and sigma == self._last_sigma and not eps_moved:
+            return
+        core.control_version += 1
+        self.reservation.use("control", core.control_version)
+        ev = self._last_eval
+        self.control_pub.put(
+            ExplorationControl(
+                version=core.control_version,
+                sigma=sigma,
+                epsilon=epsilon,
+                eval_weights_version=ev.weights_version if ev else None,
+                eval_update_count=ev.update_count if ev else None,
+                eval_global_episode=ev.global_episode if ev else None,
+                time_s=time.time(),
+            )
+        )
+        self._last_sigma, self._last_epsilon = sigma, epsilon
+
+    def status(self) -> LearnerStatus:
+        core = self.core
+        return LearnerStatus(
+            update_count=core.update_count,
+            transitions_inserted=core.transitions_inserted,
+            insert_limit=core.insert_limit,
+            replay_size=len(core.replay),
+            ready=core.warm and core.weights_version > 0,
+            weights_version=core.weights_version,
+            replay_capacity=core.replay.capacity,
+            time_s=time.time(),
+            episodes=core.episodes,
+        )
+
+    def _publish_status(self, *, force: bool = False) -> None:
+        """At least every ``status_period_s``; sooner when the credit limit grew by a
+        simulator batch (simulators out of credit wait for it: granting it in batch-sized
+        steps keeps their messages full), but not more often than ``min_status_gap_s``."""
+        now = time.monotonic()
+        limit = self.core.insert_limit
+        moved = limit - self._status_limit >= self.credit_step
+        soon = now - self._last_status >= self.settings.min_status_gap_s
+        if not (force or now >= self._next_status or (moved and soon)):
+            return
+        self._status_limit, self._last_status = limit, now
+        self._next_status = now + self.settings.status_period_s
+        self.status_pub.put(self.status().encode())
+
+    def _publish_metrics(self) -> None:
+        core, st = self.core, self.core.replay.stats
+        now = time.monotonic()
+        busy = max(now - self._busy_since, 1e-9)
+        waiting = min(1.0, self._waiting_s / busy)
+        self._busy_since, self._waiting_s = now, 0.0
+        counters = {
+            "updates": core.update_count,
+            "transitions_inserted": core.transitions_inserted,
+            "episodes": core.episodes,
+            "messages": st.messages,
+            "lost_messages": st.lost_messages,
+            "duplicate_messages": st.duplicate_messages,
+            "missing_frame_transitions": st.missing_frame_transitions,
+            "evicted_by_frames": st.evicted_by_frames,
+            "weights_published": self.weights_published,
+            "checkpoints": self.checkpoints_written,
+            "rejected_experience": self.rejected_experience.total(),
+            "rejected_eval": self.rejected_eval.total(),
+            **self.rejected_experience.as_counters("rejected_experience"),
+            **self.rejected_eval.as_counters("rejected_eval"),
+        }
+        sigma, epsilon = core.exploration()
+        gauges: dict[str, float | None] = {
+            "updates_per_s": self._meters["updates"].rate(core.update_count),
+            "inserts_per_s": self._meters["inserts"].rate(core.transitions_inserted),
+            "episodes_per_s": self._meters["episodes"].rate(core.episodes),
+            "replay_size": len(core.replay),
+            "replay_capacity": core.replay.capacity,
+            "achieved_u": core.rate.achieved,
+            "target_u": core.rate.updates_per_insert,
+            "credit": max(0, core.insert_limit - core.transitions_inserted),
+            "queue_depth": self.experience.qsize(),
+            "waiting_fraction": waiting,
+            "weights_version": core.weights_version,
+            "epsilon": epsilon,
+            **core.lag.take(),
+            **{f"sigma_{g}": s for g, s in enumerate(sigma)},
+            **{f"loss.{k}": v for k, v in core.last_losses.items()},
+        }
+        self.metrics.publish(counters, gauges)
+
+    # -- checkpoints and shutdown ------------------------------------------------------
+    def _checkpoint(self, *, clean: bool) -> None:
+        t = time.monotonic()
+        state = self.core.state()
+        state["clean"] = clean
+        state["reserved"] = dict(self.reservation.reserved)
+        replay = self.core.replay.state_arrays() if self.settings.checkpoint_replay else None
+        path = save_checkpoint(
+            self.ctx.folder.checkpoints, state, replay=replay, keep=self.settings.keep_checkpoints
+        )
+        self.checkpoints_written += 1
+        self._next_checkpoint = time.monotonic() + self.settings.checkpoint_every_s
+        log.info(
+            "checkpoint %s: update %d, weights version %d (%.2f s)",
+            path.name,
+            self.core.update_count,
+            self.core.weights_version,
+            time.monotonic() - t,
+        )
+
+    def _shutdown(self) -> None:
+        """Take what is queued, publish the final weights, write the final checkpoint."""
+        self._ingest(wait_s=0.0)
+        core = self.core
+        if core.current_weights_update_count != core.update_count:
+            self._publish_weights()
+        self._checkpoint(clean=True)
+        self._publish_status(force=True)
+        self._publish_metrics()
+        log.info(
+            "final: %d updates, %d transitions, %d episodes, achieved U %s",
+            core.update_count,
+            core.transitions_inserted,
+            core.episodes,
+            "n/a" if core.rate.achieved is None else f"{core.rate.achieved:.3f}",
+        )

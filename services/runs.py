@@ -1,0 +1,92 @@
+"""The run folder: everything one run leaves on disk, in one layout.
+
+```
+runs/<run>/
+  config.toml          the experiment file the run started from (verbatim)
+  run.json             run id, Zenoh endpoint, start times and command lines of `hddpg up`
+  logs/<service>-<instance>.log
+  eval.jsonl           one EvalResult (its JSON wire form) per line
+  checkpoints/         learner checkpoints: ckpt-<update count>.pt (+ .replay.npz)
+  checkpoints/published.json   the highest weights/control versions ever published
+  plots/learning_curves.png
+```
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from protocol.keys import validate_name
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    root: Path
+    run_id: str
+
+    def __post_init__(self) -> None:
+        validate_name(self.run_id, "run")
+
+    @property
+    def path(self) -> Path:
+        return Path(self.root) / self.run_id
+
+    @property
+    def config(self) -> Path:
+        return self.path / "config.toml"
+
+    @property
+    def info(self) -> Path:
+        return self.path / "run.json"
+
+    @property
+    def logs(self) -> Path:
+        return self.path / "logs"
+
+    @property
+    def eval_log(self) -> Path:
+        return self.path / "eval.jsonl"
+
+    @property
+    def checkpoints(self) -> Path:
+        return self.path / "checkpoints"
+
+    @property
+    def plots(self) -> Path:
+        return self.path / "plots"
+
+    def log_file(self, service: str, instance: str) -> Path:
+        return self.logs / f"{service}-{instance}.log"
+
+    def exists(self) -> bool:
+        return self.config.is_file()
+
+    def create(self, source: str) -> None:
+        """Make the folders and write the config (kept as it is if already there)."""
+        for d in (self.path, self.logs, self.checkpoints, self.plots):
+            d.mkdir(parents=True, exist_ok=True)
+        if not self.config.exists():
+            atomic_write_text(self.config, source)
+
+    def read_info(self) -> dict[str, Any]:
+        try:
+            return json.loads(self.info.read_text())
+        except (FileNotFoundError, json.JSONDecodeError):
+            return {}
+
+    def write_info(self, info: dict[str, Any]) -> None:
+        atomic_write_text(self.info, json.dumps(info, indent=2) + "\n")
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write a small file so that readers see the old or the new content, never half."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with tmp.open("w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)

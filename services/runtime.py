@@ -1,0 +1,238 @@
+"""What every service process shares: its command line, stop signal, seeds, metrics and
+the counting of refused messages.
+
+A service is started as ``python -m services.<name> --config FILE [--run ID]
+[--instance NAME] [--zenoh-...]`` (or ``hddpg <name> ...``); ``hddpg up`` starts them
+exactly so. The Zenoh session settings come from the experiment's ``[zenoh]`` table,
+then ``HDDPG_ZENOH_*`` variables, then ``--zenoh-*`` options (protocol.session).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import re
+import signal
+import threading
+import time
+import zlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from hddpg.logs import setup_logging
+from protocol.errors import ProtocolError
+from protocol.keys import Keys, validate_name
+from protocol.messages import Metrics
+from protocol.session import SessionConfig, add_session_arguments, session_config_from_args
+from protocol.streams import declare_publisher
+from services.config import Experiment, load_experiment
+from services.runs import RunFolder
+
+
+def add_service_arguments(parser: argparse.ArgumentParser, *, default_instance: str) -> None:
+    parser.add_argument("--config", required=True, metavar="FILE", help="experiment file (TOML)")
+    parser.add_argument(
+        "--run", default=None, metavar="ID", help="run id (default: [run].id of the config)"
+    )
+    parser.add_argument(
+        "--runs-dir", default=None, metavar="DIR", help="folder of run folders (default [run].dir)"
+    )
+    parser.add_argument(
+        "--instance", default=default_instance, help=f"instance name (default {default_instance})"
+    )
+    parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
+    add_session_arguments(parser)
+
+
+@dataclass(frozen=True)
+class ServiceContext:
+    """A service's resolved start-up settings."""
+
+    service: str
+    instance: str
+    experiment: Experiment
+    keys: Keys
+    folder: RunFolder
+    session: SessionConfig
+
+    @property
+    def run_id(self) -> str:
+        return self.keys.run_id
+
+
+def service_context(service: str, args: argparse.Namespace) -> ServiceContext:
+    """Parse the experiment and names from ``args``; set up logging for the process."""
+    exp = load_experiment(args.config)
+    run_id = validate_name(args.run or exp.run.id, "--run")
+    instance = validate_name(args.instance, "--instance")
+    folder = RunFolder(Path(args.runs_dir or exp.run.dir), run_id)
+    setup_logging(service, f"{run_id}/{instance}", level=args.log_level.upper())
+    return ServiceContext(
+        service=service,
+        instance=instance,
+        experiment=exp,
+        keys=Keys(run_id),
+        folder=folder,
+        session=session_config_from_args(args, exp.zenoh),
+    )
+
+
+class StopSignal:
+    """SIGTERM and SIGINT set an event that every loop of the service checks."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.signal: int | None = None
+
+    def install(self) -> StopSignal:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, _frame: object) -> None:
+        self.signal = signum
+        self.event.set()
+
+    def is_set(self) -> bool:
+        return self.event.is_set()
+
+    def set(self) -> None:
+        self.event.set()
+
+    def wait(self, timeout_s: float) -> bool:
+        return self.event.wait(timeout_s)
+
+
+def derive_seed(run_seed: int, *parts: str | int) -> int:
+    """A 31-bit seed from the run seed and names/numbers, stable across processes and
+    Python versions (CRC-32 of strings, not ``hash()``, which is salted per process)."""
+    words = [int(run_seed)]
+    for p in parts:
+        words.append(zlib.crc32(p.encode()) if isinstance(p, str) else int(p) & 0xFFFFFFFF)
+    return int(np.random.SeedSequence(words).generate_state(1)[0] & 0x7FFFFFFF)
+
+
+_INDEX = re.compile(r"\[.*?\]")
+
+
+def reject_reason(error: Exception) -> str:
+    """A short, bounded reason name for a refused message: the field path without indices
+    (``ExperienceBatch.rewards``), or the error's type."""
+    if isinstance(error, ProtocolError):
+        return _INDEX.sub("", error.field)[:64] or "protocol"
+    return type(error).__name__[:64]
+
+
+class Rejects:
+    """Counts refused messages by reason (bounded: at most ``max_reasons`` names) and logs
+    one line per refusal, throttled so a flood of bad input cannot flood the log."""
+
+    def __init__(self, log: logging.Logger, what: str, max_reasons: int = 64) -> None:
+        self.log, self.what, self.max_reasons = log, what, max_reasons
+        self.counts: dict[str, int] = {}
+        self._lock = threading.Lock()
+
+    def count(self, reason: str, detail: object = "") -> None:
+        with self._lock:
+            if reason not in self.counts and len(self.counts) >= self.max_reasons:
+                reason = "other"
+            n = self.counts.get(reason, 0) + 1
+            self.counts[reason] = n
+        if n <= 3 or n % 1000 == 0:
+            self.log.warning("refused %s (%s, #%d): %s", self.what, reason, n, detail)
+
+    def total(self) -> int:
+        with self._lock:
+            return sum(self.counts.values())
+
+    def as_counters(self, prefix: str) -> dict[str, float]:
+        with self._lock:
+            return {f"{prefix}.{k}": float(v) for k, v in self.counts.items()}
+
+
+class MetricsReporter:
+    """Publishes a service's Metrics at most every ``period_s`` (DROP, DATA_LOW)."""
+
+    def __init__(
+        self, session: zenoh.Session, ctx: ServiceContext, period_s: float, now=time.monotonic
+    ) -> None:
+        self.ctx = ctx
+        self.period_s = period_s
+        self._now = now
+        self._next = now()
+        self.publisher = declare_publisher(
+            session, "metrics", ctx.keys.metrics(ctx.service, ctx.instance)
+        )
+
+    def due(self) -> bool:
+        return self._now() >= self._next
+
+    def publish(self, counters: Mapping[str, float], gauges: Mapping[str, float | None]) -> None:
+        self._next = self._now() + self.period_s
+        msg = Metrics(
+            service=self.ctx.service,
+            instance=self.ctx.instance,
+            run=self.ctx.run_id,
+            time_s=time.time(),
+            counters={k: float(v) for k, v in counters.items()},
+            gauges={k: _gauge(v) for k, v in gauges.items()},
+        )
+        self.publisher.put(msg.encode())
+
+
+def _gauge(v: float | None) -> float | None:
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+class RateMeter:
+    """Events per second over the last interval between two ``rate`` calls."""
+
+    def __init__(self, now: Callable[[], float] = time.monotonic) -> None:
+        self._now = now
+        self._t = now()
+        self._n = 0.0
+
+    def rate(self, total: float) -> float:
+        t = self._now()
+        dt = t - self._t
+        r = (total - self._n) / dt if dt > 0 else 0.0
+        self._t, self._n = t, total
+        return r
+
+
+class Members:
+    """Live liveliness tokens under a key expression (``history``: current ones at once)."""
+
+    def __init__(self, session: zenoh.Session, key_expr: str) -> None:
+        self._lock = threading.Lock()
+        self.alive: set[str] = set()
+        self.left = 0
+        self._sub = session.liveliness().declare_subscriber(key_expr, self._on, history=True)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.alive.add(key)
+            elif key in self.alive:
+                self.alive.discard(key)
+                self.left += 1
+
+    def count(self) -> int:
+        with self._lock:
+            return len(self.alive)
+
+    def names(self) -> list[str]:
+        with self._lock:
+            return sorted(k.rsplit("/", 1)[-1] for k in self.alive)
+
+    def undeclare(self) -> None:
+        self._sub.undeclare()

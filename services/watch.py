@@ -1,0 +1,110 @@
+"""``hddpg watch [RUN]``: print a run's metrics and evaluation results as they arrive.
+
+Connects as a Zenoh client to ``tcp/127.0.0.1:7447`` (the endpoint ``hddpg up`` listens
+on; ``--zenoh-connect`` for another) and subscribes to ``hddpg/v1/<RUN>/metrics/**`` and
+``hddpg/v1/<RUN>/eval/*`` — or every run's, without RUN. One line per message: the
+service and instance, then its counters and gauges (metrics) or the test's figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from typing import Any
+
+from protocol.keys import ROOT, VERSION_CHUNK, Keys
+from protocol.session import (
+    SessionConfig,
+    add_session_arguments,
+    open_session,
+    session_config_from_args,
+)
+from protocol.tap import Tap
+
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+
+
+def format_message(key: str, obj: dict[str, Any], *, width: int = 12) -> str:
+    """One readable line for a Metrics or EvalResult JSON object."""
+    run = key.split("/")[2] if key.count("/") >= 2 else "?"
+    schema = obj.get("schema", "")
+    if schema.endswith(".Metrics"):
+        parts = [f"{run} {obj.get('service')}/{obj.get('instance')}"]
+        values = {**obj.get("counters", {}), **obj.get("gauges", {})}
+        shown = [(k, v) for k, v in values.items() if not k.startswith(("rejected", "events."))]
+        parts += [f"{k}={_short(v)}" for k, v in shown[: width * 2]]
+        return "  ".join(parts)
+    if schema.endswith(".EvalResult"):
+        head = f"{run} eval/{obj.get('evaluator')} {obj.get('kind')} @ episode "
+        head += f"{obj.get('global_episode')} (weights v{obj.get('weights_version')})"
+        if obj.get("kind") == "compound":
+            return (
+                f"{head}: success {obj.get('success_rate', 0):.0%} reward "
+                f"{obj.get('reward_mean', 0):.2f} ± {obj.get('reward_std', 0):.2f} steps "
+                f"{obj.get('steps_mean', 0):.1f}"
+            )
+        p = ", ".join(f"{x:.2f}" for x in obj.get("actor_reward_per_action", []))
+        return f"{head}: reward per action [{p}]"
+    return f"{key}: {json.dumps(obj)[:200]}"
+
+
+def _short(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.0f}" if v.is_integer() and abs(v) >= 100 else f"{v:.4g}"
+    return "-" if v is None else str(v)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="hddpg watch",
+        description="Print a run's metrics and evaluation results (all runs without RUN).",
+    )
+    parser.add_argument("run", nargs="?", default=None, help="run id (default: every run)")
+    parser.add_argument("--count", type=int, default=None, help="stop after N messages")
+    parser.add_argument("--duration", type=float, default=None, help="stop after S seconds")
+    parser.add_argument("--evals-only", action="store_true", help="only evaluation results")
+    add_session_arguments(parser)
+    args = parser.parse_args(argv)
+    base = SessionConfig(mode="client", connect=(DEFAULT_CONNECT,))
+    cfg = session_config_from_args(args, base)
+    if args.run is not None:
+        keys = Keys(args.run)
+        metrics, evals = keys.all_metrics, keys.all_eval
+    else:
+        metrics = f"{ROOT}/{VERSION_CHUNK}/*/metrics/**"
+        evals = f"{ROOT}/{VERSION_CHUNK}/*/eval/*"
+    session = open_session(cfg)
+    taps = [Tap(session, evals)] + ([] if args.evals_only else [Tap(session, metrics)])
+    seen = 0
+    end = None if args.duration is None else time.monotonic() + args.duration
+    try:
+        while (end is None or time.monotonic() < end) and (args.count is None or seen < args.count):
+            got = False
+            for tap in taps:
+                item = tap.get(0.05)
+                if item is None:
+                    continue
+                got = True
+                try:
+                    obj = json.loads(item.payload)
+                except (ValueError, UnicodeDecodeError):
+                    print(f"{item.key}: {len(item.payload)} bytes, not JSON")
+                    continue
+                print(format_message(item.key, obj), flush=True)
+                seen += 1
+            if not got:
+                time.sleep(0.01)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for tap in taps:
+            tap.close()
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    from hddpg.cli import run_entry
+
+    raise SystemExit(run_entry(main))
