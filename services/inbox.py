@@ -71,10 +71,11 @@ class WeightsInbox:
     def offer(self, msg: Weights) -> None:
         with self.latest.cond:
             newest = self.latest.value.version if self.latest.value is not None else self.version
-        if msg.version > max(newest, self.version):
+        known = max(newest, self.version)
+        if msg.version > known:
             self.latest.offer(msg, True)
-        elif msg.version < self.version:
-            self.rejects.count("stale", f"version {msg.version} < held {self.version}")
+        elif msg.version < known:  # (equal: the same version again, e.g. a latest reply)
+            self.rejects.count("stale", f"version {msg.version} < newest {known}")
 
     def fetch(self, session: zenoh.Session, key: str, timeout_s: float) -> None:
         """``get`` the latest weights (a reply that does not decode is refused)."""

@@ -4,7 +4,8 @@ the counting of refused messages.
 A service is started as ``python -m services.<name> --config FILE [--run ID]
 [--instance NAME] [--zenoh-...]`` (or ``hddpg <name> ...``); ``hddpg up`` starts them
 exactly so. The Zenoh session settings come from the experiment's ``[zenoh]`` table,
-then ``HDDPG_ZENOH_*`` variables, then ``--zenoh-*`` options (protocol.session).
+then ``HDDPG_ZENOH_*`` variables, then ``--zenoh-*`` options (protocol.session); when
+none of them says how to connect, a service is a client of ``tcp/127.0.0.1:7447``.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import threading
 import time
 import zlib
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,10 @@ from protocol.session import SessionConfig, add_session_arguments, session_confi
 from protocol.streams import declare_publisher
 from services.config import Experiment, load_experiment
 from services.runs import RunFolder
+
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+"""Where a service connects (as a client) when nothing sets its session: the endpoint
+``hddpg up`` and ``hddpg protocol router`` listen on by default."""
 
 
 def add_service_arguments(parser: argparse.ArgumentParser, *, default_instance: str) -> None:
@@ -72,13 +77,16 @@ def service_context(service: str, args: argparse.Namespace) -> ServiceContext:
     instance = validate_name(args.instance, "--instance")
     folder = RunFolder(Path(args.runs_dir or exp.run.dir), run_id)
     setup_logging(service, f"{run_id}/{instance}", level=args.log_level.upper())
+    session = session_config_from_args(args, exp.zenoh)
+    if session.mode is None and not session.connect and not session.config_file:
+        session = replace(session, mode="client", connect=(DEFAULT_ROUTER,))
     return ServiceContext(
         service=service,
         instance=instance,
         experiment=exp,
         keys=Keys(run_id),
         folder=folder,
-        session=session_config_from_args(args, exp.zenoh),
+        session=session,
     )
 
 

@@ -151,7 +151,7 @@ class Replay:
         self.cursor = 0
         self.size = 0
         self.index = ActorIndex(n, n_actors) if balanced else None
-        self.frame_capacity = math.ceil(capacity * frames_per_transition) + 64 * max(1, self.k)
+        self.frame_capacity = math.ceil(capacity * frames_per_transition) + 16 * max(1, self.k)
         self.frames = FrameStore(self.frame_capacity, self.frame_shape) if self.k else None
         self.frame_written = np.zeros(self.frame_capacity if self.k else 0, np.int64)
         """Per frame slot: the write number (0, 1, ...) of the frame it holds."""
@@ -204,8 +204,11 @@ class Replay:
             )
 
     def add(self, batch: ExperienceBatch) -> Added:
-        """Store a checked batch's frames and transitions (``check`` first)."""
-        self.check(batch)
+        """Store a decoded batch's frames and transitions.
+
+        A batch that does not fit (``check``) raises ``ProtocolError`` after its sequence
+        number is noted: it arrived, so it is refused, not counted as lost.
+        """
         source = (batch.sim, int(batch.incarnation))
         st = self.stats
         expected = self.next_seq.get(source)
@@ -218,6 +221,7 @@ class Replay:
         self.next_seq.move_to_end(source)
         while len(self.next_seq) > MAX_SOURCES:
             self.next_seq.popitem(last=False)
+        self.check(batch)
         st.messages += 1
         n = len(batch)
         keep = np.ones(n, dtype=bool)
