@@ -7,7 +7,7 @@ simulator's exploration is reproducible and independent of torch's global RNG.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -44,14 +44,20 @@ class PolicyBase:
     n_actors: int = 1
 
     def __init__(
-        self, spec: ObsSpec, network: nn.Module, device: str | torch.device | None, seed: int
+        self,
+        config: Any,
+        spec: ObsSpec,
+        build: Callable[[], nn.Module],
+        device: str | torch.device | None,
     ) -> None:
-        self.spec = spec
+        check_sensor_scale(config, spec)
+        self.config, self.spec = config, spec
+        self.n_actors = int(config.n_actors)
         self.device = select_device(device or "cpu")
-        self.network = network.to(self.device).eval()
+        self.network = build_acting(build, config.seed).to(self.device).eval()
         for p in self.network.parameters():
             p.requires_grad_(False)
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(config.seed)
 
     def load_weights(self, arrays: Mapping[str, np.ndarray]) -> None:
         """Replace the acting weights; ``WeightsError`` (weights untouched) on any mismatch."""
@@ -72,6 +78,64 @@ class PolicyBase:
     def _check_actor(self, actor: int | None) -> None:
         if actor is not None and not (isinstance(actor, int) and 0 <= actor < self.n_actors):
             raise ConfigError(f"act: actor must be in 0..{self.n_actors - 1}, got {actor!r}")
+
+
+class ContinuousPolicy(PolicyBase):
+    """A policy whose actors output continuous actions, explored with one OU process per
+    episode whose intensity is the acting actor's σ_g."""
+
+    def __init__(
+        self,
+        config: Any,
+        spec: ObsSpec,
+        build: Callable[[], nn.Module],
+        device: str | torch.device | None,
+        sigma: float,
+    ) -> None:
+        super().__init__(config, spec, build, device)
+        self.sigma = np.full(self.n_actors, sigma, dtype=np.float64)
+        self.noise = OUNoise(
+            config.action_dim, theta=config.ou_theta, mu=config.ou_mu, dt=config.ou_dt, rng=self.rng
+        )
+
+    def _noises(self) -> list[OUNoise]:
+        return [self.noise]
+
+    def begin_episode(self) -> None:
+        """A fresh OU process ("initialize a random process N", Lillicrap's Algorithm 1)."""
+        self.noise.reset()
+
+    def set_exploration(
+        self, sigma: Sequence[float] | None = None, epsilon: float | None = None
+    ) -> None:
+        """Per-actor OU σ (G values, or one for all); ``epsilon`` where the policy has one."""
+        if sigma is not None:
+            self.sigma = check_sigma(sigma, self.n_actors)
+        if epsilon is not None:
+            self._set_epsilon(check_epsilon(epsilon))
+
+    def _set_epsilon(self, epsilon: float) -> None:
+        """No ε-greedy choice in this policy: ignored."""
+
+    def _decide(self, action_norm: torch.Tensor, g: int, explore: bool) -> Decision:
+        """Actor g's tanh output → thesis units, plus OU noise of intensity σ_g if exploring."""
+        a = action_norm.cpu().numpy()
+        noise = self.noise.sample(float(self.sigma[g])) if explore else np.zeros_like(a)
+        action = add_noise(
+            a, noise, units=self.config.noise_units, action_max=self.config.action_max
+        )
+        return Decision(action=action, actor=g)
+
+
+def check_sensor_scale(config: Any, spec: ObsSpec) -> None:
+    """The sensor scales must match the spec's sensors wherever sensors are used."""
+    uses_sensors = getattr(config, "sensor_fusion", True) or not spec.image
+    scale = config.sensor_scale
+    if uses_sensors and len(scale) != spec.sensor_dim:
+        raise ConfigError(
+            f"{type(config).__name__}.sensor_scale: expected {spec.sensor_dim} values "
+            f"(ObsSpec.sensor_dim), got {len(scale)}"
+        )
 
 
 def check_sigma(sigma: Sequence[float], n: int) -> np.ndarray:

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents.common.acting import build_acting
+from agents.common.acting import build_acting, check_sensor_scale
 from agents.common.batch import Batch, TensorBatch
 from agents.common.device import select_device
 from agents.common.optim import Owner
@@ -50,6 +50,7 @@ class LearnerBase:
         build: Callable[[], nn.Module],
         n_actors: int,
     ) -> None:
+        check_sensor_scale(config, spec)
         self.config, self.spec = config, spec
         self.device = select_device(device)
         self.n_actors = n_actors

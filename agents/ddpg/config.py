@@ -44,7 +44,7 @@ class DDPGConfig:
     ou_sigma: float = 0.2
     ou_mu: float = 0.0
     ou_dt: float = 1.0
-    noise_units: Literal["normalized", "thesis"] = "normalized"
+    noise_units: Literal["thesis", "normalized"] = "thesis"
     action_dim: int = 2
     action_max: float = THESIS_ACTION_MAX
     sensor_scale: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 5.0, 5.0)

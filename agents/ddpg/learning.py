@@ -62,11 +62,6 @@ class DDPGLearner(LearnerBase):
     def __init__(
         self, config: DDPGConfig, spec: ObsSpec, device: str | torch.device | None = None
     ) -> None:
-        if spec.sensor_dim != len(config.sensor_scale) and (config.sensor_fusion or not spec.image):
-            raise ConfigError(
-                f"DDPGConfig.sensor_scale: expected {spec.sensor_dim} values (ObsSpec.sensor_dim)"
-                f", got {len(config.sensor_scale)}"
-            )
         super().__init__(config, spec, device, lambda: DDPGNetworks(config, spec), n_actors=1)
         self.owners = parameter_owners(self.networks, config)
 

@@ -7,13 +7,7 @@ from typing import Any
 
 import torch
 
-from agents.common.acting import (
-    Decision,
-    PolicyBase,
-    build_acting,
-    check_epsilon,
-    epsilon_greedy,
-)
+from agents.common.acting import Decision, PolicyBase, check_epsilon, epsilon_greedy
 from agents.common.spec import ObsSpec
 from agents.dqn.config import FIXED_ACTIONS, DQNConfig
 from agents.dqn.networks import DQNActing
@@ -23,10 +17,7 @@ class DQNPolicy(PolicyBase):
     def __init__(
         self, config: DQNConfig, spec: ObsSpec, device: str | torch.device | None = "cpu"
     ) -> None:
-        network = build_acting(lambda: DQNActing(config, spec), config.seed)
-        super().__init__(spec, network, device, config.seed)
-        self.config = config
-        self.n_actors = len(FIXED_ACTIONS)
+        super().__init__(config, spec, lambda: DQNActing(config, spec), device)
         self.epsilon = config.epsilon_start
 
     def begin_episode(self) -> None:

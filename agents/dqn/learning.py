@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from agents.common.batch import Batch, TensorBatch
+from agents.common.batch import Batch, BatchError, TensorBatch
 from agents.common.learning import Exploration, LearnerBase, metrics, named
 from agents.common.optim import Owner, l2_penalty
 from agents.common.schedules import linear_anneal
@@ -42,11 +42,6 @@ class DQNLearner(LearnerBase):
     def __init__(
         self, config: DQNConfig, spec: ObsSpec, device: str | torch.device | None = None
     ) -> None:
-        if spec.sensor_dim != len(config.sensor_scale) and (config.sensor_fusion or not spec.image):
-            raise ConfigError(
-                f"DQNConfig.sensor_scale: expected {spec.sensor_dim} values, "
-                f"got {len(config.sensor_scale)}"
-            )
         super().__init__(config, spec, device, lambda: DQNNetworks(config, spec), config.n_actors)
         self.owners = parameter_owners(self.networks, config)
 
@@ -72,7 +67,7 @@ class DQNLearner(LearnerBase):
     def update(self, batch: Batch) -> dict[str, float]:
         tb = self._tensors(batch, None, self.config.action_dim)
         if bool((tb.actor < 0).any()) or bool((tb.actor >= self.n_actors).any()):
-            raise ConfigError(f"batch.actor: expected skill indices in 0..{self.n_actors - 1}")
+            raise BatchError(f"batch.actor: expected skill indices in 0..{self.n_actors - 1}")
         if self.config.reward == "task" and tb.rewards.shape[1] <= self.config.task_index:
             raise ConfigError(
                 f"DQNConfig.task_index: outside the batch's {tb.rewards.shape[1]} rewards"

@@ -3,60 +3,30 @@ the actor picks the action, OU noise of that actor's intensity σ_g explores (§
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import functools
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 import torch
 
-from agents.common.acting import (
-    Decision,
-    PolicyBase,
-    add_noise,
-    build_acting,
-    check_epsilon,
-    check_sigma,
-    epsilon_greedy,
-)
-from agents.common.noise import OUNoise
+from agents.common.acting import ContinuousPolicy, Decision, epsilon_greedy
 from agents.common.spec import ObsSpec
 from agents.hddpg.config import HDDPGConfig
 from agents.hddpg.networks import HDDPGActing
 
 
-class HDDPGPolicy(PolicyBase):
+class HDDPGPolicy(ContinuousPolicy):
     def __init__(
         self, config: HDDPGConfig, spec: ObsSpec, device: str | torch.device | None = "cpu"
     ) -> None:
-        network = build_acting(lambda: HDDPGActing(config, spec), config.seed)
-        super().__init__(spec, network, device, config.seed)
-        self.config = config
-        self.n_actors = config.n_actors
-        self.sigma = np.full(config.n_actors, config.ou_sigma_init)
+        build = functools.partial(HDDPGActing, config, spec)
+        super().__init__(config, spec, build, device, config.ou_sigma_init)
         self.epsilon = config.epsilon_start
-        self.noise = OUNoise(
-            config.action_dim,
-            theta=config.ou_theta,
-            mu=config.ou_mu,
-            dt=config.ou_dt,
-            rng=self.rng,
-        )
 
-    def _noises(self) -> list[OUNoise]:
-        return [self.noise]
-
-    def begin_episode(self) -> None:
-        """A fresh OU process ("Initialize random noise N", Algorithm 5.1)."""
-        self.noise.reset()
-
-    def set_exploration(
-        self, sigma: Sequence[float] | None = None, epsilon: float | None = None
-    ) -> None:
-        """Per-actor OU σ (eq 5.3 values from the learner) and the meta critic's ε."""
-        if sigma is not None:
-            self.sigma = check_sigma(sigma, self.n_actors)
-        if epsilon is not None:
-            self.epsilon = check_epsilon(epsilon)
+    def _set_epsilon(self, epsilon: float) -> None:
+        """The meta critic's ε of its ε-greedy actor choice."""
+        self.epsilon = epsilon
 
     @torch.inference_mode()
     def meta_q(self, obs: Mapping[str, Any]) -> np.ndarray:
@@ -66,18 +36,12 @@ class HDDPGPolicy(PolicyBase):
 
     @torch.inference_mode()
     def act(self, obs: Mapping[str, Any], *, explore: bool, actor: int | None = None) -> Decision:
+        """Meta critic's ε-greedy (greedy when not exploring) actor, or the forced ``actor``."""
         self._check_actor(actor)
         net = self.network
         image, sensors = self._obs(obs)
         maps = net.shared_maps(image)
         if actor is None:
             q = net.meta_q(maps, sensors)[0].cpu().numpy()
-            g = epsilon_greedy(q, self.epsilon if explore else 0.0, self.rng)
-        else:
-            g = actor
-        a = net.action(g, net.basic_features(maps, sensors))[0].cpu().numpy()
-        noise = self.noise.sample(float(self.sigma[g])) if explore else np.zeros_like(a)
-        action = add_noise(
-            a, noise, units=self.config.noise_units, action_max=self.config.action_max
-        )
-        return Decision(action=action, actor=g)
+            actor = epsilon_greedy(q, self.epsilon if explore else 0.0, self.rng)
+        return self._decide(net.action(actor, net.basic_features(maps, sensors))[0], actor, explore)

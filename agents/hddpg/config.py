@@ -46,7 +46,7 @@ class HDDPGConfig:
     ou_theta: float = 0.15
     ou_mu: float = 0.0
     ou_dt: float = 1.0
-    noise_units: Literal["normalized", "thesis"] = "normalized"
+    noise_units: Literal["thesis", "normalized"] = "thesis"
     epsilon_start: float = 1.0
     epsilon_end: float = 0.1
     epsilon_anneal_steps: int = 100_000

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import torch
 
-from agents.common.batch import Batch, TensorBatch
+from agents.common.batch import Batch, BatchError, TensorBatch
 from agents.common.learning import Exploration, LearnerBase, metrics, named
 from agents.common.optim import Owner, l2_penalty
 from agents.common.spec import ObsSpec
@@ -36,7 +36,6 @@ from agents.common.targets import bootstrapped_target
 from agents.hddpg.config import HDDPGConfig
 from agents.hddpg.exploration import actor_learning_rate, epsilon, ou_sigma
 from agents.hddpg.networks import HDDPGNetworks
-from hddpg.errors import ConfigError
 
 
 def parameter_owners(net: HDDPGNetworks, config: HDDPGConfig) -> dict[str, Owner]:
@@ -70,11 +69,6 @@ class HDDPGLearner(LearnerBase):
     def __init__(
         self, config: HDDPGConfig, spec: ObsSpec, device: str | torch.device | None = None
     ) -> None:
-        if spec.sensor_dim != len(config.sensor_scale):
-            raise ConfigError(
-                f"HDDPGConfig.sensor_scale: expected {spec.sensor_dim} values, "
-                f"got {len(config.sensor_scale)}"
-            )
         super().__init__(config, spec, device, lambda: HDDPGNetworks(config, spec), config.n_actors)
         self.owners = parameter_owners(self.networks, config)
         self.actor_lr_scale: torch.Tensor | None = None
@@ -135,7 +129,7 @@ class HDDPGLearner(LearnerBase):
     def update(self, batch: Batch) -> dict[str, float]:
         tb = self._tensors(batch, self.n_actors, self.config.action_dim)
         if bool((tb.actor < 0).any()) or bool((tb.actor >= self.n_actors).any()):
-            raise ConfigError(f"batch.actor: expected actor ids in 0..{self.n_actors - 1}")
+            raise BatchError(f"batch.actor: expected actor ids in 0..{self.n_actors - 1}")
         y_meta, y_basic = self.td_targets(tb)
         maps = self.networks.acting.shared_maps(tb.image)
         basic_loss, q_basic = self.basic_critic_loss(tb, maps, y_basic)

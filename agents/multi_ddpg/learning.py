@@ -29,7 +29,6 @@ from agents.common.spec import ObsSpec
 from agents.common.targets import bootstrapped_target
 from agents.multi_ddpg.config import MultiDDPGConfig
 from agents.multi_ddpg.networks import MultiDDPGNetworks
-from hddpg.errors import ConfigError
 
 
 def parameter_owners(net: MultiDDPGNetworks, config: MultiDDPGConfig) -> dict[str, Owner]:
@@ -53,11 +52,6 @@ class MultiDDPGLearner(LearnerBase):
     def __init__(
         self, config: MultiDDPGConfig, spec: ObsSpec, device: str | torch.device | None = None
     ) -> None:
-        if spec.sensor_dim != len(config.sensor_scale):
-            raise ConfigError(
-                f"MultiDDPGConfig.sensor_scale: expected {spec.sensor_dim} values, "
-                f"got {len(config.sensor_scale)}"
-            )
         super().__init__(
             config, spec, device, lambda: MultiDDPGNetworks(config, spec), config.n_actors
         )
@@ -74,7 +68,10 @@ class MultiDDPGLearner(LearnerBase):
         """y_g = r_g + γ·(1 − terminated)·Q'_g(s', π'_{g*}(s')) for all g (eq 4.2): (B, G)."""
         t = self.targets
         features = t.acting.trunk(tb.next_image, tb.next_sensors)
-        q_next = t.critic(features, t.acting.action(self.target_actor(), features))
+        if self.config.target_actor == "own":  # ablation: head g bootstraps with actor g
+            q_next = t.critic.per_head(features, t.acting.all_actions(features)).T
+        else:
+            q_next = t.critic(features, t.acting.action(self.target_actor(), features))
         return bootstrapped_target(tb.rewards, tb.terminated, self.config.gamma, q_next)
 
     def critic_loss(
@@ -95,9 +92,12 @@ class MultiDDPGLearner(LearnerBase):
         the action only); head g is evaluated at actor g's own action.
         """
         net = self.networks
-        actions = net.acting.all_actions(features)  # (G, B, A)
-        q = net.critic.per_head(features.detach(), actions)  # (G, B): Q_g(s, π_g(s))
-        return -q.mean(dim=1)
+        pre = net.acting.actors(features)  # (G, B, A) before tanh
+        q = net.critic.per_head(features.detach(), torch.tanh(pre))  # (G, B): Q_g(s, π_g(s))
+        losses = -q.mean(dim=1)
+        if self.config.actor_preactivation_l2:
+            losses = losses + self.config.actor_preactivation_l2 * pre.pow(2).mean(dim=(1, 2))
+        return losses
 
     # -- one update ---------------------------------------------------------------------
     def update(self, batch: Batch) -> dict[str, float]:
