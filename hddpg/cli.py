@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "protocol.check",
         "validate everything seen on a run's keys against the schema",
     ),
+    "protocol router": ("protocol.router", "run a Zenoh router for hddpg services"),
     "sim show": (
         "services.sim.show",
         "write top-down trajectory and camera pictures of a scenario",

@@ -1,0 +1,23 @@
+"""hddpg's wire protocol over Zenoh, version 1 — the spec is ``protocol/PROTOCOL.md``.
+
+Where things are:
+
+- ``protocol.keys`` — ``Keys(run_id)``: every key expression of a run; ``parse_key``.
+- ``protocol.messages`` — ``ExperienceBatch``, ``Weights``, ``LearnerStatus``,
+  ``ExplorationControl``, ``EvalResult``, ``Metrics``: ``msg.encode()``,
+  ``Type.decode(data)``.
+- ``protocol.codec`` — the bytes (msgpack for bulk streams, JSON for the rest), the
+  Zenoh encoding strings, ``decode_any``.
+- ``protocol.streams`` — each stream's QoS, ``declare_publisher``, ``decode_sample``,
+  ``LatchedPublisher`` / ``get_latest`` for the ``.../latest`` queryables,
+  ``declare_alive``, ``has_subscribers``.
+- ``protocol.session`` — ``SessionConfig``, CLI/environment options, ``open_session``.
+- ``protocol.recorder`` / ``protocol.reassembly`` — env steps to batches (frame ids,
+  stacks, episodes) and back to transitions with stacked images; ``FrameStore``.
+- ``protocol.backpressure`` — ``CreditGate``: a simulator's share of the learner's credit.
+- ``protocol.limits`` — ``Limits``: the size bounds every decoder applies.
+- ``protocol.errors`` — ``ProtocolError`` (names the field), ``SessionError``.
+- Tools: ``protocol.show``, ``protocol.check``, ``protocol.router`` (``hddpg protocol ...``).
+
+No torch and no pybullet here: simulators, dashboards and tests use it on their own.
+"""

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import types
 import typing
 from collections.abc import Mapping
@@ -60,6 +59,10 @@ _EXPERIENCE_NDIM = {
     "next_sensors": 2, "action": 2, "actor": 1, "rewards": 2, "meta_reward": 1,
     "terminated": 1, "truncated": 1, "episode": 1, "step": 1, "weights_version": 1,
 }  # fmt: skip
+_EXPERIENCE_ARRAYS = tuple(
+    (name, _NAME_OF[np.dtype(dtype)], _EXPERIENCE_NDIM[name])
+    for name, dtype in ExperienceBatch.ARRAY_DTYPES.items()
+)
 BULK_TYPES: tuple[type[Message], ...] = (ExperienceBatch, Weights)
 JSON_TYPES: tuple[type[Message], ...] = (LearnerStatus, ExplorationControl, EvalResult, Metrics)
 
@@ -188,45 +191,53 @@ def _field(obj: Mapping, key: str, path: str) -> Any:
 # ---------------------------------------------------------------- arrays
 
 
-def _array_to_wire(arr: np.ndarray) -> dict:
-    name = _NAME_OF[np.dtype(arr.dtype.newbyteorder("="))]
-    return {
-        "dtype": name,
-        "shape": list(arr.shape),
-        "data": np.ascontiguousarray(arr, dtype=WIRE_DTYPES[name]).tobytes(),
-    }
+def array_to_wire(arr: np.ndarray, name: str | None = None) -> dict:
+    """The wire map of ``arr``; ``data`` is a zero-copy byte view (msgpack copies it once)."""
+    name = name or _NAME_OF[np.dtype(arr.dtype.newbyteorder("="))]
+    wire = WIRE_DTYPES[name]
+    if arr.dtype != wire or not arr.flags.c_contiguous:  # big-endian host, or a strided view
+        arr = np.ascontiguousarray(arr, dtype=wire)
+    return {"dtype": name, "shape": list(arr.shape), "data": arr.reshape(-1).view(np.uint8).data}
 
 
-def _array_from_wire(
+def array_from_wire(
     obj: Any, path: str, dtype: str, ndim: int | None, max_ndim: int = 8
 ) -> np.ndarray:
-    """Validate dtype, shape and byte length *before* viewing the bytes as an array."""
-    if not isinstance(obj, dict):
+    """Validate dtype, shape and byte length *before* viewing the bytes as an array.
+
+    The common case runs as a few type checks and one multiplication per dimension; the
+    precise error (which part, what was expected) is worked out only on failure.
+    """
+    if type(obj) is not dict:
         raise ProtocolError(path, "an array map {dtype, shape, data}", type(obj).__name__)
-    got = _field(obj, "dtype", path)
+    got, shape, data = obj.get("dtype"), obj.get("shape"), obj.get("data")
     if got != dtype:
+        _field(obj, "dtype", path)
         raise ProtocolError(f"{path}.dtype", repr(dtype), repr(got)[:40])
-    shape = _field(obj, "shape", path)
-    if not isinstance(shape, list):
+    if type(shape) is not list:
+        _field(obj, "shape", path)
         raise ProtocolError(f"{path}.shape", "a list of sizes", type(shape).__name__)
     if (ndim is not None and len(shape) != ndim) or len(shape) > max_ndim:
         want = f"{ndim} sizes" if ndim is not None else f"at most {max_ndim} sizes"
         raise ProtocolError(f"{path}.shape", want, f"{len(shape)} sizes")
+    count = 1
     for i, d in enumerate(shape):
-        check_int(d, f"{path}.shape[{i}]", 0, 2**31 - 1)
-    data = _field(obj, "data", path)
-    if not isinstance(data, bytes):
+        if type(d) is not int or not 0 <= d < 2**31:
+            check_int(d, f"{path}.shape[{i}]", 0, 2**31 - 1)
+        count *= d
+    if type(data) is not bytes:
+        _field(obj, "data", path)
         raise ProtocolError(f"{path}.data", "binary data", type(data).__name__)
     wire = WIRE_DTYPES[dtype]
-    want_bytes = math.prod(shape) * wire.itemsize
-    if len(data) != want_bytes:
+    if len(data) != count * wire.itemsize:
         raise ProtocolError(
-            f"{path}.data",
-            f"{want_bytes} bytes for {dtype} of shape {tuple(shape)}",
+            f"{path}.data", f"{count * wire.itemsize} bytes for {dtype} of shape {tuple(shape)}",
             f"{len(data)}",
-        )
-    arr = np.frombuffer(data, dtype=wire).reshape(shape)
-    if dtype == "bool" and arr.size and arr.view(np.uint8).max() > 1:
+        )  # fmt: skip
+    arr = np.frombuffer(data, dtype=wire)
+    if len(shape) != 1:
+        arr = arr.reshape(shape)
+    if dtype == "bool" and data.translate(None, b"\x00\x01"):  # a byte other than 0 or 1
         raise ProtocolError(f"{path}.data", "booleans as bytes 0 or 1", "other byte values")
     return arr
 
@@ -241,29 +252,26 @@ def _experience_to_wire(b: ExperienceBatch) -> dict:
         "incarnation": int(b.incarnation),
         "seq": int(b.seq),
     }
-    for name in ExperienceBatch.ARRAY_DTYPES:
-        out[name] = _array_to_wire(getattr(b, name))
+    for name, wire_name, _ in _EXPERIENCE_ARRAYS:
+        out[name] = array_to_wire(getattr(b, name), wire_name)
     out["event"] = list(b.event)
     return out
 
 
 def _experience_from_wire(obj: dict, limits: Limits) -> ExperienceBatch:
     p = "ExperienceBatch"
-    kwargs: dict[str, Any] = {
+    fields: dict[str, Any] = {
         "sim": _field(obj, "sim", p),
         "incarnation": _field(obj, "incarnation", p),
         "seq": _field(obj, "seq", p),
     }
-    for name, dtype in ExperienceBatch.ARRAY_DTYPES.items():
-        wire_name = _NAME_OF[np.dtype(dtype)]
-        kwargs[name] = _array_from_wire(
-            _field(obj, name, p), f"{p}.{name}", wire_name, _EXPERIENCE_NDIM[name]
-        )
+    for name, wire_name, ndim in _EXPERIENCE_ARRAYS:
+        fields[name] = array_from_wire(_field(obj, name, p), f"{p}.{name}", wire_name, ndim)
     event = _field(obj, "event", p)
-    if not isinstance(event, list):
+    if type(event) is not list:
         raise ProtocolError(f"{p}.event", "a list of null or event names", type(event).__name__)
-    kwargs["event"] = tuple(event)
-    batch = ExperienceBatch(**kwargs)
+    fields["event"] = tuple(event)
+    batch = ExperienceBatch.from_checked_arrays(fields)  # arrays have the wire dtypes already
     batch.check(limits)
     return batch
 
@@ -275,7 +283,7 @@ def _weights_to_wire(w: Weights) -> dict:
     arrays = []
     for name, arr in w.arrays.items():
         entry = {"name": name}
-        entry.update(_array_to_wire(arr))
+        entry.update(array_to_wire(arr))
         arrays.append(entry)
     return {
         "schema": w.SCHEMA,
@@ -310,7 +318,7 @@ def _weights_from_wire(obj: dict, limits: Limits) -> Weights:
             raise ProtocolError(
                 f"{path}.name", "names unique within the message", f"{name!r} twice"
             )
-        arrays[name] = _array_from_wire(entry, path, "float32", None, limits.max_weight_ndim)
+        arrays[name] = array_from_wire(entry, path, "float32", None, limits.max_weight_ndim)
     checksum = check_int(_field(obj, "checksum", p), f"{p}.checksum", 0, 2**32 - 1)
     time_s = obj.get("time_s")
     w = Weights(

@@ -140,6 +140,10 @@ def check_name(value: Any, path: str) -> str:
     return value
 
 
+def _is_list_like(value: Any) -> bool:
+    return isinstance(value, Sequence | np.ndarray) and not isinstance(value, str | bytes)
+
+
 def _floats(values: Any) -> tuple[Any, ...]:
     """Numbers as Python floats; anything else is kept for ``check`` to reject by name."""
     return tuple(
@@ -219,49 +223,79 @@ class ExperienceBatch(Message):
         """k, the number of frames in one state (0 for the image-free variant)."""
         return int(self.stack.shape[1]) if self.stack.ndim == 2 else 0
 
+    @classmethod
+    def from_checked_arrays(cls, fields: dict[str, Any]) -> ExperienceBatch:
+        """Build without coercion from arrays that already have the wire dtypes (decoder use)."""
+        batch = cls.__new__(cls)
+        batch.__dict__.update(fields)
+        return batch
+
     def check(self, limits: Limits = DEFAULT_LIMITS) -> None:
+        """Every rule of PROTOCOL.md §ExperienceBatch (shapes, ranges, stacks), vectorised."""
         p = "ExperienceBatch"
         check_name(self.sim, f"{p}.sim")
         check_int(self.incarnation, f"{p}.incarnation", 0, U64_MAX)
         check_int(self.seq, f"{p}.seq", 0, U64_MAX)
-        # shapes first: every later check may rely on them
-        _shape(self.frame_ids, f"{p}.frame_ids", (None,))
-        m = self.frame_ids.shape[0]
+        # shapes first: every later check relies on them (tuple compares are cheap)
+        ids, frames, stack = self.frame_ids, self.frames, self.stack
+        if ids.ndim != 1:
+            _shape(ids, f"{p}.frame_ids", (None,))
+        m = ids.shape[0]
         _at_most(m, limits.max_frames, f"{p}.frame_ids", "frames")
-        _shape(self.frames, f"{p}.frames", (m, None, None))
+        if frames.ndim != 3 or frames.shape[0] != m:
+            _shape(frames, f"{p}.frames", (m, None, None))
         if m:
-            h, w = self.frames.shape[1:]
+            h, w = frames.shape[1:]
             if not (1 <= h <= limits.max_frame_height and 1 <= w <= limits.max_frame_width):
                 raise ProtocolError(
                     f"{p}.frames",
                     f"frames of 1..{limits.max_frame_height} × 1..{limits.max_frame_width} px",
                     f"{h} × {w}",
                 )
-        _shape(self.stack, f"{p}.stack", (None, None))
-        n, k = self.stack.shape
+        if stack.ndim != 2:
+            _shape(stack, f"{p}.stack", (None, None))
+        n, k = stack.shape
         _at_most(n, limits.max_transitions, f"{p}.stack", "transitions")
         _at_most(k, limits.max_frame_stack, f"{p}.stack", "stacked frames")
-        _shape(self.next_stack, f"{p}.next_stack", (n, k))
-        _shape(self.sensors, f"{p}.sensors", (n, None))
+        if self.sensors.ndim != 2 or self.sensors.shape[0] != n:
+            _shape(self.sensors, f"{p}.sensors", (n, None))
         s = self.sensors.shape[1]
         _at_most(s, limits.max_sensor_dim, f"{p}.sensors", "sensor values")
-        _shape(self.next_sensors, f"{p}.next_sensors", (n, s))
-        _shape(self.action, f"{p}.action", (n, limits.action_dim))
-        _shape(self.rewards, f"{p}.rewards", (n, None))
+        if self.rewards.ndim != 2 or self.rewards.shape[0] != n:
+            _shape(self.rewards, f"{p}.rewards", (n, None))
         g = self.rewards.shape[1]
         _at_most(g, limits.max_actors, f"{p}.rewards", "actors")
         if n and g < 1:
             raise ProtocolError(f"{p}.rewards", "a reward vector of at least 1 element", "0")
-        for name in ("actor", "meta_reward", "terminated", "truncated", "episode", "step"):
-            _shape(getattr(self, name), f"{p}.{name}", (n,))
-        _shape(self.weights_version, f"{p}.weights_version", (n,))
+        one = (n,)
+        want = (
+            ("next_stack", self.next_stack, (n, k)),
+            ("next_sensors", self.next_sensors, (n, s)),
+            ("action", self.action, (n, limits.action_dim)),
+            ("actor", self.actor, one),
+            ("meta_reward", self.meta_reward, one),
+            ("terminated", self.terminated, one),
+            ("truncated", self.truncated, one),
+            ("episode", self.episode, one),
+            ("step", self.step, one),
+            ("weights_version", self.weights_version, one),
+        )
+        for name, arr, shape in want:
+            if arr.shape != shape:
+                _shape(arr, f"{p}.{name}", shape)
         if len(self.event) != n:
             raise ProtocolError(
                 f"{p}.event", f"{n} entries (one per transition)", str(len(self.event))
             )
         # values: one reduction over all the integer columns, one over all the floats
-        _nonnegative(self, f"{p}.", "frame_ids", "stack", "next_stack", "actor", "episode",
-                     "step", "weights_version")  # fmt: skip
+        if m > 1 and (ids[1:] <= ids[:-1]).any():
+            raise ProtocolError(
+                f"{p}.frame_ids", "strictly increasing ids", "a repeat or a step back"
+            )
+        if m and ids[0] < 0:  # increasing: the first is the smallest
+            raise ProtocolError(f"{p}.frame_ids[0]", "a value >= 0", str(ids[0]))
+        _nonnegative(self, f"{p}.", "stack", "next_stack", "actor", "episode", "step",
+                     "weights_version")  # fmt: skip
         _finite(self, f"{p}.", "sensors", "next_sensors", "action", "rewards", "meta_reward")
         if n and self.actor.max() >= g:
             i = int(np.flatnonzero(self.actor >= g)[0])
@@ -270,15 +304,9 @@ class ExperienceBatch(Message):
                 f"an actor index < {g} (the reward vector's length)",
                 str(self.actor[i]),
             )
-        if m > 1 and (self.frame_ids[1:] <= self.frame_ids[:-1]).any():
-            raise ProtocolError(
-                f"{p}.frame_ids", "strictly increasing ids", "a repeat or a step back"
-            )
         for i, ev in enumerate(self.event):
             if ev is not None and not (
-                isinstance(ev, str)
-                and len(ev) <= limits.max_string_len
-                and _EVENT_NAME.fullmatch(ev)
+                type(ev) is str and len(ev) <= limits.max_string_len and _EVENT_NAME.fullmatch(ev)
             ):
                 raise ProtocolError(
                     f"{p}.event[{i}]", "null or a lower-case event name", repr(ev)[:80]
@@ -286,18 +314,14 @@ class ExperienceBatch(Message):
         if n and k:
             reset = self.step == 0
             if reset.any():
-                rows = self.stack[reset]
+                rows = stack[reset]
                 if (rows != rows[:, :1]).any():
-                    i = int(
-                        np.flatnonzero(reset & (self.stack != self.stack[:, :1]).any(axis=1))[0]
-                    )
+                    i = int(np.flatnonzero(reset & (stack != stack[:, :1]).any(axis=1))[0])
                     raise ProtocolError(
                         f"{p}.stack[{i}]", "the reset frame's id repeated k times at step 0"
                     )
-            if k > 1 and not np.array_equal(self.next_stack[:, :-1], self.stack[:, 1:]):
-                i = int(
-                    np.flatnonzero((self.next_stack[:, :-1] != self.stack[:, 1:]).any(axis=1))[0]
-                )
+            if k > 1 and not np.array_equal(self.next_stack[:, :-1], stack[:, 1:]):
+                i = int(np.flatnonzero((self.next_stack[:, :-1] != stack[:, 1:]).any(axis=1))[0])
                 raise ProtocolError(
                     f"{p}.next_stack[{i}]", "stack[1:] followed by the new frame's id"
                 )
@@ -311,13 +335,20 @@ def _nonnegative(msg: object, prefix: str, *names: str) -> None:
             _range(a, prefix + name, 0)
 
 
+def all_finite(arr: np.ndarray) -> bool:
+    """Whether every value is finite: one sum in the common case (a sum of finite values
+    is finite unless it overflows, and then the exact test decides)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return math.isfinite(arr.sum()) or bool(np.isfinite(arr).all())
+
+
 def _finite(msg: object, prefix: str, *names: str) -> None:
     """All float columns finite, in one reduction; the slow path names the first bad value."""
     arrays = [getattr(msg, n) for n in names]
     if not sum(a.size for a in arrays):
         return
-    if math.isfinite(np.concatenate([a.ravel() for a in arrays]).sum(dtype=np.float64)):
-        return  # a sum in float64 of float32 values is finite iff every value is
+    if all_finite(np.concatenate([a.ravel() for a in arrays])):
+        return
     for name, a in zip(names, arrays, strict=True):
         bad = ~np.isfinite(a)
         if bad.any():
@@ -382,7 +413,7 @@ class Weights(Message):
                     f"{p}.arrays[{i}].name", f"a name of 1..{limits.max_name_len} characters"
                 )
             _at_most(arr.ndim, limits.max_weight_ndim, f"{p}.arrays[{name!r}]", "dimensions")
-            if arr.size and not math.isfinite(arr.sum(dtype=np.float64)):
+            if arr.size and not all_finite(arr):
                 raise ProtocolError(f"{p}.arrays[{name!r}]", "finite values", "nan/inf")
 
 
@@ -450,7 +481,7 @@ class ExplorationControl(Message):
     time_s: float | None = None
 
     def __post_init__(self) -> None:
-        if isinstance(self.sigma, Sequence | np.ndarray):
+        if _is_list_like(self.sigma):
             object.__setattr__(self, "sigma", _floats(self.sigma))
 
     def check(self, limits: Limits = DEFAULT_LIMITS) -> None:
@@ -496,7 +527,7 @@ class EvalResult(Message):
     details: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if isinstance(self.actor_reward_per_action, Sequence | np.ndarray):
+        if _is_list_like(self.actor_reward_per_action):
             values = _floats(self.actor_reward_per_action)
             object.__setattr__(self, "actor_reward_per_action", values)
         if isinstance(self.details, Mapping):

@@ -157,8 +157,7 @@ class ExperienceRecorder:
             step=row["step"],
             weights_version=row["weights_version"],
         )
-        batch.check()
-        self.next_seq += 1
+        self.next_seq += 1  # (the batch is checked when it is encoded)
         self._frame_ids, self._frames = [], []
         self._rows = {name: [] for name in _ROW_FIELDS}
         return batch

@@ -7,8 +7,12 @@ router on the machine. Build on these rather than opening sessions by hand.
 Fixtures
 --------
 ``zenoh_router`` -> str
-    The endpoint (``"tcp/127.0.0.1:<port>"``) of a fresh router-mode session opened for
-    this test and closed after it.
+    The endpoint (``"tcp/127.0.0.1:<port>"``) of one router shared by the whole test
+    session, running in its own process (``protocol.router.router_process``) as in a
+    deployment. Tests stay apart by run id (``run_keys``). It is a separate process on
+    purpose: with Zenoh 1.10 a router and a slow subscribing session in the same process
+    lost BLOCK messages. A test that needs a router of its own (other config, to stop it)
+    uses ``with router_process(...) as endpoint:`` or ``open_session(loopback_router_config())``.
 ``zenoh_session_factory`` -> ``open(mode="client", *, endpoint=None) -> zenoh.Session``
     Opens client (default) or peer sessions connected to ``zenoh_router`` (or to
     ``endpoint``); every session it opened is closed at teardown, before the router.
@@ -25,7 +29,8 @@ Fixtures
 
 Helpers importable from the package: ``protocol.session.free_tcp_port()``,
 ``protocol.session.loopback_endpoint()``, ``loopback_router_config()``,
-``loopback_client_config(endpoint, mode)``.
+``loopback_client_config(endpoint, mode)``, ``protocol.router.router_process()``,
+``protocol.streams.has_subscribers(publisher)``.
 """
 
 from __future__ import annotations
@@ -39,21 +44,14 @@ import pytest
 import zenoh
 
 from protocol.keys import Keys
-from protocol.session import (
-    loopback_client_config,
-    loopback_router_config,
-    open_session,
-)
+from protocol.router import router_process
+from protocol.session import loopback_client_config, open_session
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def zenoh_router() -> Iterator[str]:
-    cfg = loopback_router_config()
-    session = open_session(cfg)
-    try:
-        yield cfg.listen[0]
-    finally:
-        session.close()
+    with router_process() as endpoint:
+        yield endpoint
 
 
 @pytest.fixture

@@ -94,17 +94,30 @@ def test_a_late_process_gets_the_latest_weights_and_control_by_query(
 def test_a_20_megabyte_weights_message_round_trips_by_put_and_by_get(
     zenoh_session_factory, run_keys, wait_until
 ):
+    """Zenoh fragments and reassembles 20 MB with its default limits, both ways.
+
+    The put goes through a BLOCK publisher: the weights stream itself is DROP, and on a
+    loaded machine a 20 MB DROP put may be dropped whole — as PROTOCOL.md says, which is
+    why ``weights/latest`` exists; that reply path is the second half of this test.
+    """
     learner, sim = zenoh_session_factory(), zenoh_session_factory()
     arrays = {
         f"layer{i}.weight": np.random.default_rng(i).standard_normal((1250, 1000)) for i in range(4)
     }
     weights = Weights(9, 9000, arrays, time_s=time.time())
-    inbox = Inbox(sim, run_keys.weights)
-    pub = LatchedPublisher(learner, run_keys, "weights")
-    wait_until(lambda: pub.has_subscribers, what="the weights subscription")
-    data = pub.put(weights)
+    data = weights.encode()
     assert len(data) > 20_000_000
+    inbox = Inbox(sim, run_keys.weights)
+    pub = learner.declare_publisher(
+        run_keys.weights,
+        encoding=codec.encoding_of(Weights),
+        congestion_control=zenoh.CongestionControl.BLOCK,
+    )
+    wait_until(lambda: has_subscribers(pub), what="the weights subscription")
+    pub.put(data)
     by_put = decode_sample(inbox.get(timeout_s=60))
+    latched = LatchedPublisher(learner, run_keys, "weights")
+    latched.put(weights)
     by_get = get_latest(sim, run_keys.weights_latest, Weights, timeout_s=60)
     for got in (by_put, by_get):
         assert got.checksum == weights.checksum and got.n_params == 5_000_000
@@ -219,3 +232,36 @@ def test_many_batches_from_concurrent_publishers_arrive_complete_and_in_order(
         reasm.ingest(decode_sample(inbox.get()))
     assert reasm.stats.transitions == 3 * 200
     assert reasm.stats.lost_messages == 0 and reasm.stats.missing_frame_transitions == 0
+
+
+def test_block_back_pressure_loses_nothing_when_the_subscriber_is_slower(
+    zenoh_session_factory, run_keys, wait_until
+):
+    """A learner slower than its sims holds them back (BLOCK); nothing is dropped."""
+    learner = zenoh_session_factory()
+    sub = learner.declare_subscriber(run_keys.all_experience, zenoh.handlers.FifoChannel(4))
+    sims = [zenoh_session_factory() for _ in range(3)]
+    pubs = [
+        declare_publisher(s, "experience", run_keys.experience(f"sim-{i}"))
+        for i, s in enumerate(sims)
+    ]
+    for p in pubs:
+        wait_until(lambda p=p: has_subscribers(p), what="the experience subscription")
+    payload = bytes(200_000)
+
+    def flood(i, pub):
+        for seq in range(40):
+            pub.put(payload, attachment=f"{i}:{seq}")
+
+    threads = [threading.Thread(target=flood, args=(i, p)) for i, p in enumerate(pubs)]
+    for t in threads:
+        t.start()
+    seen = {i: [] for i in range(3)}
+    for _ in range(3 * 40):
+        sample = sub.recv()
+        time.sleep(0.002)  # a slow consumer: the queues fill and the puts must wait
+        i, seq = map(int, sample.attachment.to_bytes().decode().split(":"))
+        seen[i].append(seq)
+    for t in threads:
+        t.join()
+    assert all(seqs == list(range(40)) for seqs in seen.values())

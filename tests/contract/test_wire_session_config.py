@@ -156,3 +156,13 @@ def test_open_session_returns_a_working_zenoh_session(zenoh_router):
     with open_session(loopback_client_config(zenoh_router)) as session:
         assert isinstance(session, zenoh.Session)
         assert session.info.routers_zid()
+
+
+def test_router_process_serves_clients_and_reports_a_router_that_cannot_start():
+    from protocol.router import router_process
+
+    with router_process() as endpoint:
+        with open_session(loopback_client_config(endpoint)) as session:
+            assert session.info.routers_zid()
+        with pytest.raises(SessionError, match="did not start"), router_process(endpoint):
+            pass  # the endpoint is taken
