@@ -17,8 +17,8 @@ import zenoh
 from agents.common.weights import WeightsError
 from protocol.errors import ProtocolError
 from protocol.messages import Weights
-from protocol.streams import decode_sample, get_latest
-from services.runtime import Rejects, reject_reason
+from protocol.streams import get_latest
+from services.runtime import Rejects, decode_or_count, reject_reason
 
 
 class Latest:
@@ -56,17 +56,9 @@ class WeightsInbox:
         self.update_count = 0
 
     def on_sample(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = decode_sample(sample, self.limits)
-            if not isinstance(msg, Weights):
-                raise ProtocolError("schema", "hddpg.v1.Weights", type(msg).__name__)
-        except ProtocolError as e:
-            self.rejects.count(reject_reason(e), e)
-            return
-        except Exception as e:  # never let a message kill Zenoh's thread
-            self.rejects.count("internal", repr(e))
-            return
-        self.offer(msg)
+        msg = decode_or_count(sample, Weights, self.limits, self.rejects)
+        if msg is not None:
+            self.offer(msg)
 
     def offer(self, msg: Weights) -> None:
         with self.latest.cond:

@@ -11,6 +11,7 @@ none of them says how to connect, a service is a client of ``tcp/127.0.0.1:7447`
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import re
@@ -21,6 +22,7 @@ import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
 import zenoh
@@ -28,11 +30,14 @@ import zenoh
 from hddpg.logs import setup_logging
 from protocol.errors import ProtocolError
 from protocol.keys import Keys, validate_name
-from protocol.messages import Metrics
+from protocol.limits import Limits
+from protocol.messages import Message, Metrics
 from protocol.session import SessionConfig, add_session_arguments, session_config_from_args
-from protocol.streams import declare_publisher
+from protocol.streams import declare_publisher, decode_sample
 from services.config import Experiment, load_experiment
 from services.runs import RunFolder
+
+M = TypeVar("M", bound=Message)
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 """Where a service connects (as a client) when nothing sets its session: the endpoint
@@ -161,6 +166,59 @@ class Rejects:
     def as_counters(self, prefix: str) -> dict[str, float]:
         with self._lock:
             return {f"{prefix}.{k}": float(v) for k, v in self.counts.items()}
+
+
+def decode_or_count(
+    sample: zenoh.Sample,
+    cls: type[M],
+    limits: Limits,
+    rejects: Rejects,
+    check: Callable[[M], None] | None = None,
+) -> M | None:
+    """Decode a received sample as ``cls`` (then ``check`` it); on any refusal count it
+    by reason and return None. Never raises: bad input must not kill Zenoh's thread."""
+    try:
+        msg = decode_sample(sample, limits)
+        if not isinstance(msg, cls):
+            raise ProtocolError("schema", cls.SCHEMA, type(msg).__name__)
+        if check is not None:
+            check(msg)
+    except ProtocolError as e:
+        rejects.count(reject_reason(e), e)
+        return None
+    except Exception as e:
+        rejects.count("internal", repr(e))
+        return None
+    return msg
+
+
+def service_main(
+    service: str,
+    description: str,
+    argv: list[str] | None,
+    build: Callable[[ServiceContext, StopSignal], Any],
+    *,
+    default_instance: str = "0",
+    create_folder: bool = True,
+) -> int:
+    """The ``main`` of ``python -m services.<service>``: arguments, signals, run."""
+    parser = argparse.ArgumentParser(prog=f"hddpg {service}", description=description)
+    add_service_arguments(parser, default_instance=default_instance)
+    args = parser.parse_args(argv)
+    stop = StopSignal().install()
+    ctx = service_context(service, args)
+    if create_folder:
+        ctx.folder.create(ctx.experiment.source)
+    return int(build(ctx, stop).run())
+
+
+def close_session(session: zenoh.Session, declared: list[Any]) -> None:
+    """Undeclare what a service declared (newest first), then close its session; a
+    failing undeclare (the session already broken) does not stop the rest."""
+    for d in reversed(declared):
+        with contextlib.suppress(Exception):
+            d.undeclare()
+    session.close()
 
 
 class MetricsReporter:

@@ -16,7 +16,6 @@ skipped: the next test is at the next multiple of N.
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import time
 from typing import Any
@@ -25,10 +24,9 @@ import torch
 import zenoh
 
 from agents.registry import algorithm
-from protocol.errors import ProtocolError
 from protocol.messages import EvalResult, LearnerStatus
 from protocol.session import open_session
-from protocol.streams import declare_alive, declare_publisher, decode_sample
+from protocol.streams import declare_alive, declare_publisher
 from services.evaluator.plots import plot_learning_curves, read_eval_log
 from services.evaluator.testing import (
     Evaluated,
@@ -45,7 +43,8 @@ from services.runtime import (
     Rejects,
     ServiceContext,
     StopSignal,
-    reject_reason,
+    close_session,
+    decode_or_count,
 )
 from services.sim.registry import make_env
 
@@ -83,17 +82,9 @@ class EvaluatorService:
         self.tasks = [exp.spec.task_names.index(t) for t in exp.basic_tasks()]
 
     def _on_status(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = decode_sample(sample, self.ctx.experiment.limits)
-            if not isinstance(msg, LearnerStatus):
-                raise ProtocolError("schema", "hddpg.v1.LearnerStatus", type(msg).__name__)
-        except ProtocolError as e:
-            self.rejects.count(reject_reason(e), e)
-            return
-        except Exception as e:
-            self.rejects.count("internal", repr(e))
-            return
-        self.status.offer(msg, True)
+        msg = decode_or_count(sample, LearnerStatus, self.ctx.experiment.limits, self.rejects)
+        if msg is not None:
+            self.status.offer(msg, True)
 
     def run(self) -> int:
         ctx, keys = self.ctx, self.ctx.keys
@@ -126,10 +117,7 @@ class EvaluatorService:
                     self._publish_metrics()
             self._publish_metrics()
         finally:
-            for d in reversed(declared):
-                with contextlib.suppress(Exception):
-                    d.undeclare()
-            session.close()
+            close_session(session, declared)
             self.env.close()
         log.info("stopped after %d evaluations", self.evaluations)
         return 0

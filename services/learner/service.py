@@ -21,7 +21,6 @@ global environment steps (republished as it moves by ≥ 0.01).
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import os
 import queue
@@ -41,7 +40,7 @@ from protocol.messages import (
     Weights,
 )
 from protocol.session import open_session
-from protocol.streams import LatchedPublisher, declare_alive, declare_publisher, decode_sample
+from protocol.streams import LatchedPublisher, declare_alive, declare_publisher
 from services.learner.checkpoint import VersionReservation, load_newest, save_checkpoint
 from services.learner.core import LearnerCore
 from services.runtime import (
@@ -50,6 +49,8 @@ from services.runtime import (
     Rejects,
     ServiceContext,
     StopSignal,
+    close_session,
+    decode_or_count,
     derive_seed,
     reject_reason,
 )
@@ -130,18 +131,17 @@ class LearnerService:
 
     # -- Zenoh callbacks (decode and hand over only) ----------------------------------
     def _on_experience(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = decode_sample(sample, self.ctx.experiment.limits)
-            key_sim = str(sample.key_expr).rsplit("/", 1)[-1]
-            if not isinstance(msg, ExperienceBatch):
-                raise ProtocolError("schema", "hddpg.v1.ExperienceBatch", type(msg).__name__)
+        key_sim = str(sample.key_expr).rsplit("/", 1)[-1]
+
+        def from_its_key(msg: ExperienceBatch) -> None:
             if msg.sim != key_sim:
                 raise ProtocolError("ExperienceBatch.sim", f"the key's sim {key_sim!r}", msg.sim)
-        except ProtocolError as e:
-            self.rejected_experience.count(reject_reason(e), e)
-            return
-        except Exception as e:  # never let a message kill Zenoh's thread
-            self.rejected_experience.count("internal", repr(e))
+
+        limits = self.ctx.experiment.limits
+        msg = decode_or_count(
+            sample, ExperienceBatch, limits, self.rejected_experience, from_its_key
+        )
+        if msg is None:
             return
         try:
             self.experience.put_nowait(msg)
@@ -149,17 +149,13 @@ class LearnerService:
             self.rejected_experience.count("queue_full", f"{self.experience.maxsize} queued")
 
     def _on_eval(self, sample: zenoh.Sample) -> None:
+        msg = decode_or_count(sample, EvalResult, self.ctx.experiment.limits, self.rejected_eval)
+        if msg is None:
+            return
         try:
-            msg = decode_sample(sample, self.ctx.experiment.limits)
-            if not isinstance(msg, EvalResult):
-                raise ProtocolError("schema", "hddpg.v1.EvalResult", type(msg).__name__)
             self.evals.put_nowait(msg)
-        except ProtocolError as e:
-            self.rejected_eval.count(reject_reason(e), e)
         except queue.Full:
             self.rejected_eval.count("queue_full")
-        except Exception as e:
-            self.rejected_eval.count("internal", repr(e))
 
     # -- the loop ----------------------------------------------------------------------
     def run(self) -> int:
@@ -194,10 +190,7 @@ class LearnerService:
                 self._step()
             self._shutdown()
         finally:
-            for d in reversed(declared):
-                with contextlib.suppress(Exception):  # already gone with a failing session
-                    d.undeclare()
-            session.close()
+            close_session(session, declared)
         log.info("stopped")
         return 0
 

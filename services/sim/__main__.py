@@ -6,12 +6,11 @@
 
 from __future__ import annotations
 
-import argparse
 import os
 import re
 import socket
 
-from services.runtime import StopSignal, add_service_arguments, service_context
+from services.runtime import service_main
 
 
 def default_sim_id() -> str:
@@ -21,19 +20,20 @@ def default_sim_id() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="hddpg sim",
-        description="A simulator: steps one environment with the latest weights and streams "
-        "experience to the learner. --instance is the simulator id (a key chunk).",
+    def build(ctx, stop):
+        from services.sim.service import SimService
+
+        return SimService(ctx, stop)
+
+    return service_main(
+        "sim",
+        "A simulator: steps one environment with the latest weights and streams experience "
+        "to the learner. --instance is the simulator id (a key chunk).",
+        argv,
+        build,
+        default_instance=default_sim_id(),
+        create_folder=False,
     )
-    add_service_arguments(parser, default_instance=default_sim_id())
-    args = parser.parse_args(argv)
-    stop = StopSignal().install()
-    ctx = service_context("sim", args)
-
-    from services.sim.service import SimService
-
-    return SimService(ctx, stop).run()
 
 
 if __name__ == "__main__":

@@ -41,7 +41,7 @@ from protocol.errors import ProtocolError
 from protocol.messages import ExplorationControl, LearnerStatus
 from protocol.recorder import ExperienceRecorder
 from protocol.session import open_session
-from protocol.streams import declare_alive, declare_publisher, decode_sample, get_latest
+from protocol.streams import declare_alive, declare_publisher, get_latest
 from services.inbox import Latest, WeightsInbox
 from services.runtime import (
     Members,
@@ -50,8 +50,9 @@ from services.runtime import (
     Rejects,
     ServiceContext,
     StopSignal,
+    close_session,
+    decode_or_count,
     derive_seed,
-    reject_reason,
 )
 from services.sim.registry import make_env
 from services.sim.units import thesis_to_env
@@ -97,32 +98,18 @@ class SimService:
 
     # -- Zenoh callbacks ---------------------------------------------------------------
     def _on_status(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = decode_sample(sample, self.ctx.experiment.limits)
-            if not isinstance(msg, LearnerStatus):
-                raise ProtocolError("schema", "hddpg.v1.LearnerStatus", type(msg).__name__)
-        except ProtocolError as e:
-            self.rejects.count(reject_reason(e), e)
-            return
-        except Exception as e:
-            self.rejects.count("internal", repr(e))
+        msg = decode_or_count(sample, LearnerStatus, self.ctx.experiment.limits, self.rejects)
+        if msg is None:
             return
         with self.gate_lock:
             self.gate.on_status(msg, alive_sims=max(1, self.members.count()))
             self.gate_lock.notify_all()
 
     def _on_control(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = decode_sample(sample, self.ctx.experiment.limits)
-            if not isinstance(msg, ExplorationControl):
-                raise ProtocolError("schema", "hddpg.v1.ExplorationControl", type(msg).__name__)
-        except ProtocolError as e:
-            self.rejects.count(reject_reason(e), e)
-            return
-        except Exception as e:
-            self.rejects.count("internal", repr(e))
-            return
-        self._offer_control(msg)
+        limits = self.ctx.experiment.limits
+        msg = decode_or_count(sample, ExplorationControl, limits, self.rejects)
+        if msg is not None:
+            self._offer_control(msg)
 
     def _offer_control(self, msg: ExplorationControl) -> None:
         with self.control.cond:
@@ -159,10 +146,7 @@ class SimService:
             self._flush()
             self._publish_metrics()
         finally:
-            for d in reversed(declared):
-                with contextlib.suppress(Exception):
-                    d.undeclare()
-            session.close()
+            close_session(session, declared)
             self.env.close()
         log.info("stopped after %d steps, %d episodes", self.steps, self.episodes)
         return 0

@@ -1,0 +1,291 @@
+"""System throughput: the distributed learner against the same learner fed from memory.
+
+For each config (the default h-DDPG with the camera, and the image-free smoke config):
+
+1. **in memory** (the baseline): a ``LearnerCore`` of the experiment, its replay filled
+   with synthetic transitions of the right shapes, doing sample + update in a loop in
+   this process, with the learner service's torch thread count;
+2. **distributed**: a Zenoh router process, the learner service and 1, then 2,
+   simulator services as separate processes (``python -m services.X``) on loopback, as
+   ``hddpg up`` runs them (no evaluator); measured over a window from the learner's and
+   simulators' own metrics: env steps/s, updates/s, achieved U, policy lag.
+
+Ratios: distributed updates/s over in-memory updates/s (target ≥ 0.9), and the same for
+updates per CPU second of the learner process (``/proc/<pid>/stat``), which separates
+what Zenoh, decoding and replay insertion cost from CPU taken by simulators sharing
+the cores. At U = 1 a learner is only as fast as the simulators feed it: when they are
+the slower side, updates/s follow env steps/s and the wall-clock ratio says so.
+
+    .venv/bin/python bench/system_throughput.py            # ~4 minutes
+    .venv/bin/python bench/system_throughput.py --quick    # < 1 minute (smoke config only)
+
+Writes bench/results/system_throughput.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import torch
+import zenoh
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from protocol.recorder import ExperienceRecorder
+from protocol.router import router_process
+from services.config import Experiment, load_experiment
+from services.learner.core import LearnerCore
+from services.learner.service import default_torch_threads
+
+RESULTS = Path(__file__).with_name("results") / "system_throughput.json"
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def machine() -> str:
+    cpu = platform.processor() or "unknown cpu"
+    with contextlib.suppress(OSError, StopIteration), open("/proc/cpuinfo") as f:
+        cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    versions = []
+    for pkg in ("torch", "pybullet", "eclipse-zenoh", "numpy"):
+        with contextlib.suppress(metadata.PackageNotFoundError):
+            versions.append(f"{pkg} {metadata.version(pkg)}")
+    return f"{cpu}, {os.cpu_count()} cores, python {platform.python_version()}, " + ", ".join(
+        versions
+    )
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(") ", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime + stime
+
+
+# ---------------------------------------------------------------- in memory
+
+
+def in_memory(exp: Experiment, seconds: float) -> dict[str, float]:
+    """Updates/s of the experiment's learner sampling a synthetic replay in this process."""
+    threads = exp.learner.torch_threads or default_torch_threads()
+    torch.set_num_threads(threads)
+    core = LearnerCore(exp, device=exp.learner.device)
+    spec, k = exp.spec, exp.spec.wire_frame_stack
+    rng = np.random.default_rng(0)
+    rec = ExperienceRecorder("mem", frame_stack=k)
+
+    def obs() -> dict[str, np.ndarray]:
+        o = {"sensors": rng.random(spec.sensor_dim).astype(np.float32)}
+        if k:
+            o["image"] = rng.integers(0, 255, (k, 64, 64), dtype=np.uint8)
+        return o
+
+    rec.begin_episode(obs())
+    g = len(spec.task_names)
+    for i in range(max(exp.min_replay, 2000)):
+        end = i % spec.max_steps == spec.max_steps - 1
+        actor = int(rng.integers(exp.n_actors))
+        action = rng.uniform(-5, 5, 2)
+        rewards = rng.random(g)
+        rec.record(obs(), action=action, actor=actor, rewards=rewards, meta_reward=0.0,
+                   terminated=False, truncated=end)  # fmt: skip
+        if end:
+            rec.begin_episode(obs())
+        if rec.pending >= 16:
+            core.ingest(rec.take())
+    for _ in range(3):
+        core.update()
+    n, t0, c0 = 0, time.perf_counter(), time.process_time()
+    while time.perf_counter() - t0 < seconds:
+        core.update()
+        n += 1
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"updates_per_s": n / wall, "updates_per_cpu_s": n / cpu, "torch_threads": threads}
+
+
+# ---------------------------------------------------------------- distributed
+
+
+class MetricsTap:
+    """A plain client keeping the newest Metrics JSON of every service instance."""
+
+    def __init__(self, endpoint: str, run: str) -> None:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        self.session = zenoh.open(conf)
+        self.lock = threading.Lock()
+        self.latest: dict[str, dict] = {}
+        self.sub = self.session.declare_subscriber(f"hddpg/v1/{run}/metrics/**", self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        m = json.loads(sample.payload.to_bytes())
+        with self.lock:
+            self.latest[f"{m['service']}/{m['instance']}"] = m
+
+    def get(self, name: str) -> dict | None:
+        with self.lock:
+            return self.latest.get(name)
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.session.close()
+
+
+def wait(predicate, timeout_s: float, what: str):
+    deadline = time.monotonic() + timeout_s
+    while not (value := predicate()):
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"timed out waiting for {what}")
+        time.sleep(0.1)
+    return value
+
+
+def distributed(
+    config: str, sims: tuple[int, ...], warmup_s: float, window_s: float
+) -> list[dict[str, float]]:
+    run = f"bench-{uuid.uuid4().hex[:8]}"
+    out = []
+    with tempfile.TemporaryDirectory() as runs, router_process() as endpoint:
+
+        def start(service: str, instance: str) -> subprocess.Popen:
+            cmd = [sys.executable, "-m", f"services.{service}", "--config", config,
+                   "--run", run, "--runs-dir", runs, "--instance", instance,
+                   "--zenoh-mode", "client", "--zenoh-connect", endpoint,
+                   "--log-level", "WARNING"]  # fmt: skip
+            return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+        tap = MetricsTap(endpoint, run)
+        procs = [start("learner", "0")]
+        learner_pid = procs[0].pid
+        try:
+            for n in sims:
+                while len(procs) - 1 < n:
+                    procs.append(start("sim", str(len(procs) - 1)))
+                wait(lambda n=n: all(tap.get(f"sim/{i}") for i in range(n)), 120, "simulators")
+                wait(lambda: (tap.get("learner/0") or {}).get("counters", {}).get("updates", 0) > 0,
+                     180, "first updates")  # fmt: skip
+                time.sleep(warmup_s)
+                a = snapshot(tap, n, learner_pid)
+                time.sleep(window_s)
+                b = snapshot(tap, n, learner_pid)
+                out.append(window(a, b, n))
+        finally:
+            for p in procs:
+                p.send_signal(signal.SIGTERM)
+            for p in procs:
+                try:
+                    p.wait(timeout=60)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+            tap.close()
+    return out
+
+
+def snapshot(tap: MetricsTap, sims: int, learner_pid: int) -> dict:
+    return {
+        "learner": tap.get("learner/0"),
+        "sims": [tap.get(f"sim/{i}") for i in range(sims)],
+        "cpu_s": cpu_seconds(learner_pid),
+        "wall": time.monotonic(),
+    }
+
+
+def window(a: dict, b: dict, sims: int) -> dict[str, float]:
+    la, lb = a["learner"], b["learner"]
+    dt = lb["time_s"] - la["time_s"]
+    updates = lb["counters"]["updates"] - la["counters"]["updates"]
+    steps = sum(
+        sb["counters"]["env_steps"] - sa["counters"]["env_steps"]
+        for sa, sb in zip(a["sims"], b["sims"], strict=True)
+    )
+    sdt = np.mean(
+        [sb["time_s"] - sa["time_s"] for sa, sb in zip(a["sims"], b["sims"], strict=True)]
+    )
+    cpu = b["cpu_s"] - a["cpu_s"]
+    inserted = lb["counters"]["transitions_inserted"] - la["counters"]["transitions_inserted"]
+    return {
+        "sims": sims,
+        "env_steps_per_s": steps / sdt,
+        "updates_per_s": updates / dt,
+        "updates_per_cpu_s": updates / cpu if cpu > 0 else float("nan"),
+        "achieved_u": lb["gauges"]["achieved_u"],
+        "window_u": updates / inserted if inserted else float("nan"),
+        "policy_lag_versions": lb["gauges"].get("policy_lag_versions_mean"),
+        "policy_lag_updates": lb["gauges"].get("policy_lag_updates_mean"),
+        "lost_messages": lb["counters"]["lost_messages"],
+    }
+
+
+# ---------------------------------------------------------------- main
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smoke config only, short windows")
+    args = parser.parse_args()
+    configs = {"image_free": "configs/smoke.toml"}
+    if not args.quick:
+        configs = {"camera": "configs/default.toml", **configs}
+    warmup_s, window_s, mem_s = (3.0, 8.0, 4.0) if args.quick else (10.0, 30.0, 15.0)
+    figures: dict[str, float] = {}
+    ratios: dict[str, float] = {}
+    rows = []
+    for name, path in configs.items():
+        exp = load_experiment(path)
+        mem = in_memory(exp, mem_s)
+        figures[f"{name}.in_memory.updates_per_s"] = mem["updates_per_s"]
+        figures[f"{name}.in_memory.updates_per_cpu_s"] = mem["updates_per_cpu_s"]
+        for w in distributed(path, (1, 2), warmup_s, window_s):
+            tag = f"{name}.sims_{w['sims']}"
+            for key, value in w.items():
+                if key != "sims":
+                    figures[f"{tag}.{key}"] = value
+            ratios[f"{tag}.updates_per_s_over_in_memory"] = (
+                w["updates_per_s"] / mem["updates_per_s"]
+            )
+            ratios[f"{tag}.updates_per_cpu_s_over_in_memory"] = (
+                w["updates_per_cpu_s"] / mem["updates_per_cpu_s"]
+            )
+            rows.append((name, w, mem))
+    print_table(rows)
+    RESULTS.parent.mkdir(exist_ok=True)
+    RESULTS.write_text(
+        json.dumps({"figures": figures, "ratios": ratios, "machine": machine()}, indent=2) + "\n"
+    )
+    print(f"wrote {RESULTS}")
+
+
+def print_table(rows) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title="system throughput: distributed learner vs the same learner in memory")
+    for col in ("config", "sims", "env steps/s", "updates/s", "in-memory upd/s", "ratio",
+                "upd per CPU s", "in-memory", "ratio", "U", "lag (versions)"):  # fmt: skip
+        t.add_column(col, justify="right")
+    for name, w, mem in rows:
+        t.add_row(
+            name, str(w["sims"]), f"{w['env_steps_per_s']:.1f}", f"{w['updates_per_s']:.1f}",
+            f"{mem['updates_per_s']:.1f}", f"{w['updates_per_s'] / mem['updates_per_s']:.2f}",
+            f"{w['updates_per_cpu_s']:.1f}", f"{mem['updates_per_cpu_s']:.1f}",
+            f"{w['updates_per_cpu_s'] / mem['updates_per_cpu_s']:.2f}", f"{w['achieved_u']:.3f}",
+            f"{w['policy_lag_versions']:.2f}" if w["policy_lag_versions"] is not None else "-",
+        )  # fmt: skip
+    Console().print(t)
+
+
+if __name__ == "__main__":
+    main()
