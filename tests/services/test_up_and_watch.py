@@ -1,0 +1,77 @@
+"""Pieces of `hddpg up` and `hddpg watch` that need no processes: endpoints, run
+resolution, and the view and lines built only from received JSON."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+from rich.console import Console
+
+from hddpg.errors import ConfigError
+from protocol.messages import EvalResult, Metrics
+from protocol.tap import TapItem
+from services.up import LiveState, connect_endpoint, render, resolve_run, summary_line
+from services.watch import format_message
+
+
+def item(msg, key="hddpg/v1/r/metrics/learner/0") -> TapItem:
+    return TapItem(0.0, key, "", msg.encode(), "put")
+
+
+LEARNER = Metrics(
+    "learner", "0", "r", 1.0,
+    counters={"updates": 1234, "episodes": 56, "transitions_inserted": 1300},
+    gauges={"updates_per_s": 9.5, "achieved_u": 0.98, "loss.meta_critic_loss": None},
+)  # fmt: skip
+SIM = Metrics("sim", "1", "r", 1.0, counters={"env_steps": 700}, gauges={"return_mean": -0.4})
+EVAL = EvalResult("compound", 10, 7, 1200, 50, 3.5, 1.25, 22.0, success_rate=0.4, evaluator="0")
+
+
+def test_children_connect_to_loopback_when_up_listens_on_every_interface():
+    assert connect_endpoint("tcp/0.0.0.0:7447") == "tcp/127.0.0.1:7447"
+    assert connect_endpoint("tcp/[::]:7000") == "tcp/[::1]:7000"
+    assert connect_endpoint("tcp/10.0.0.5:7447") == "tcp/10.0.0.5:7447"
+
+
+def test_the_view_is_built_from_received_metrics_and_results():
+    state = LiveState()
+    state.take(item(LEARNER))
+    state.take(item(SIM, "hddpg/v1/r/metrics/sim/1"))
+    state.take(item(EVAL, "hddpg/v1/r/eval/0"))
+    state.take(TapItem(0.0, "hddpg/v1/r/alive/sim/1", "", b"", "join", liveliness=True))
+    state.take(TapItem(0.0, "hddpg/v1/r/metrics/x/0", "", b"\xff garbage", "put"))
+    assert state.episodes() == 56
+    console = Console(record=True, width=160)
+    console.print(render(state, "run r"))
+    text = console.export_text()
+    assert "1234" in text and "0.980" in text and "700" in text
+    assert "success 40%" in text and "sim/1" in text and "meta_critic_loss=-" in text
+    assert "episodes 56 updates 1234" in summary_line(state, 3.0)
+
+
+def test_watch_prints_one_line_per_message():
+    line = format_message("hddpg/v1/r/metrics/learner/0", json.loads(LEARNER.encode()))
+    assert line.startswith("r learner/0") and "updates=1234" in line
+    line = format_message("hddpg/v1/r/eval/0", json.loads(EVAL.encode()))
+    assert "compound @ episode 50" in line and "success 40%" in line
+
+
+def args(**kw) -> argparse.Namespace:
+    base = {"config": None, "run": None, "runs_dir": None}
+    return argparse.Namespace(**{**base, **kw})
+
+
+def test_a_run_is_resumed_only_with_its_own_config(tmp_path):
+    exp, folder, resumed = resolve_run(args(config="configs/smoke.toml", runs_dir=tmp_path))
+    assert exp.agent.algorithm == "hddpg"
+    assert not resumed and folder.exists() and folder.run_id.startswith("smoke-")
+    again = resolve_run(args(run=folder.run_id, runs_dir=tmp_path))
+    assert again[2] and again[1].path == folder.path
+    with pytest.raises(ConfigError, match="another config"):
+        resolve_run(args(config="configs/default.toml", run=folder.run_id, runs_dir=tmp_path))
+    with pytest.raises(ConfigError, match="no run folder"):
+        resolve_run(args(run="missing", runs_dir=tmp_path))
+    with pytest.raises(ConfigError, match="CONFIG"):
+        resolve_run(args())
