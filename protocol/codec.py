@@ -197,7 +197,7 @@ def array_to_wire(arr: np.ndarray, name: str | None = None) -> dict:
     wire = WIRE_DTYPES[name]
     if arr.dtype != wire or not arr.flags.c_contiguous:  # big-endian host, or a strided view
         arr = np.ascontiguousarray(arr, dtype=wire)
-    return {"dtype": name, "shape": list(arr.shape), "data": arr.reshape(-1).view(np.uint8).data}
+    return {"dtype": name, "shape": list(arr.shape), "data": memoryview(arr)}
 
 
 def array_from_wire(

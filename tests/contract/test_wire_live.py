@@ -49,6 +49,17 @@ class Inbox:
         return self.items.get(timeout=timeout_s)
 
 
+def experience_publishers(session_factory, keys, wait_until, n):
+    """n simulator sessions, each with its experience publisher, heard by a subscriber."""
+    pubs = [
+        declare_publisher(session_factory(), "experience", keys.experience(f"sim-{i}"))
+        for i in range(n)
+    ]
+    for p in pubs:
+        wait_until(lambda p=p: has_subscribers(p), what="the experience subscription")
+    return pubs
+
+
 @pytest.mark.parametrize("stream", sorted(PUBLISHED))
 def test_put_reaches_a_subscriber_with_the_streams_encoding_and_qos(
     stream, zenoh_session_factory, run_keys, wait_until
@@ -201,13 +212,7 @@ def test_many_batches_from_concurrent_publishers_arrive_complete_and_in_order(
 
     learner = zenoh_session_factory()
     inbox = Inbox(learner, run_keys.all_experience)
-    sims = [zenoh_session_factory() for _ in range(3)]
-    pubs = [
-        declare_publisher(s, "experience", run_keys.experience(f"sim-{i}"))
-        for i, s in enumerate(sims)
-    ]
-    for p in pubs:
-        wait_until(lambda p=p: has_subscribers(p), what="the experience subscription")
+    pubs = experience_publishers(zenoh_session_factory, run_keys, wait_until, 3)
 
     def run_sim(i, pub):
         rec, rng = ExperienceRecorder(f"sim-{i}", 4), np.random.default_rng(i)
@@ -240,13 +245,7 @@ def test_block_back_pressure_loses_nothing_when_the_subscriber_is_slower(
     """A learner slower than its sims holds them back (BLOCK); nothing is dropped."""
     learner = zenoh_session_factory()
     sub = learner.declare_subscriber(run_keys.all_experience, zenoh.handlers.FifoChannel(4))
-    sims = [zenoh_session_factory() for _ in range(3)]
-    pubs = [
-        declare_publisher(s, "experience", run_keys.experience(f"sim-{i}"))
-        for i, s in enumerate(sims)
-    ]
-    for p in pubs:
-        wait_until(lambda p=p: has_subscribers(p), what="the experience subscription")
+    pubs = experience_publishers(zenoh_session_factory, run_keys, wait_until, 3)
     payload = bytes(200_000)
 
     def flood(i, pub):

@@ -44,6 +44,14 @@ def test_there_is_an_example_for_tls_user_password_and_access_control():
             "router_acl.json5"} <= names  # fmt: skip
 
 
+def start_router(example, directory, opened, where="tcp/127.0.0.1"):
+    """Open the example router config (localized to ``directory``) on a free port."""
+    endpoint = f"{where}:{free_tcp_port()}"
+    cfg = SessionConfig(config_file=localized(example, directory), listen=(endpoint,))
+    opened.append(open_session(cfg))
+    return endpoint
+
+
 def client(config_file, endpoint, user=None, password=None):
     conf = build_zenoh_config(
         SessionConfig(mode="client", connect=(endpoint,), config_file=config_file)
@@ -91,11 +99,7 @@ def credentials(tmp_path):
 
 
 def test_user_password_router_admits_known_users_only(credentials, wait_until, opened):
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    router_cfg = SessionConfig(
-        config_file=localized("router_usrpwd.json5", credentials), listen=(endpoint,)
-    )
-    opened.append(open_session(router_cfg))
+    endpoint = start_router("router_usrpwd.json5", credentials, opened)
     client_file = str(CONFIGS / "client_usrpwd.json5")
     sim = opened.add(client(client_file, endpoint, "sim", "sim-secret"))
     learner = opened.add(client(client_file, endpoint, "learner", "learner-secret"))
@@ -135,11 +139,7 @@ def test_tls_router_and_client_configs_talk_and_an_unknown_ca_is_refused(
     other = tmp_path / "other"
     other.mkdir()
     make_ca_and_router_cert(other)
-    endpoint = f"tls/localhost:{free_tcp_port()}"
-    router_cfg = SessionConfig(
-        config_file=localized("router_tls.json5", tmp_path), listen=(endpoint,)
-    )
-    opened.append(open_session(router_cfg))
+    endpoint = start_router("router_tls.json5", tmp_path, opened, "tls/localhost")
     client_file = localized("client_tls.json5", tmp_path)
     a, b = opened.add(client(client_file, endpoint)), opened.add(client(client_file, endpoint))
     assert exchange(a, b, "hddpg/v1/sec/weights", wait_until)
@@ -151,11 +151,7 @@ def test_tls_router_and_client_configs_talk_and_an_unknown_ca_is_refused(
 
 
 def test_access_control_lets_each_role_do_only_its_part(credentials, wait_until, opened):
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    router_cfg = SessionConfig(
-        config_file=localized("router_acl.json5", credentials), listen=(endpoint,)
-    )
-    opened.append(open_session(router_cfg))
+    endpoint = start_router("router_acl.json5", credentials, opened)
     client_file = str(CONFIGS / "client_usrpwd.json5")
     learner = opened.add(client(client_file, endpoint, "learner", "learner-secret"))
     sim = opened.add(client(client_file, endpoint, "sim", "sim-secret"))
