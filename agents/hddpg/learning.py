@@ -26,6 +26,7 @@ target meta critic, target basic critic and target actors alike.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from agents.common.batch import Batch, BatchError, TensorBatch
@@ -160,6 +161,10 @@ class HDDPGLearner(LearnerBase):
         lr = actor_learning_rate(
             self.test_performance, self.config.actor_lr, self.config.actor_lr_min
         )
+        # all at the base rate: no scaling (keeps restored learners bit-identical)
+        if np.all(lr == self.config.actor_lr):
+            self.actor_lr_scale = None
+            return
         self.actor_lr_scale = torch.tensor(
             lr / self.config.actor_lr, dtype=torch.float32, device=self.device
         )

@@ -15,6 +15,9 @@ class MultiDDPGConfig:
 
     Table 4-1: critic lr 0.001, γ 0.9, actors lr 0.0001, l2 0.01, M 64, OU σ 0.12,
     E_max 5000, S_max 100, φ 0.001. OU θ is Lillicrap's 0.15 (the thesis gives none).
+
+    ``target_actor``: ``"iterative"`` is §4.2's one target actor g* chosen in turn for all
+    heads; ``"own"`` (an ablation, not the thesis) bootstraps head g with actor g.
     """
 
     n_actors: int = 3
@@ -29,7 +32,6 @@ class MultiDDPGConfig:
     actor_lr: float = 1e-4
     critic_l2: float = 0.01
     actor_l2: float = 0.0
-    actor_preactivation_l2: float = 0.0
     gamma: float = 0.9
     tau: float = 0.001
     batch_size: int = 64

@@ -19,6 +19,7 @@ and use the updated critic on the conv features computed for the critic's update
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from agents.common.batch import Batch, TensorBatch
@@ -92,12 +93,9 @@ class MultiDDPGLearner(LearnerBase):
         the action only); head g is evaluated at actor g's own action.
         """
         net = self.networks
-        pre = net.acting.actors(features)  # (G, B, A) before tanh
-        q = net.critic.per_head(features.detach(), torch.tanh(pre))  # (G, B): Q_g(s, π_g(s))
-        losses = -q.mean(dim=1)
-        if self.config.actor_preactivation_l2:
-            losses = losses + self.config.actor_preactivation_l2 * pre.pow(2).mean(dim=(1, 2))
-        return losses
+        actions = net.acting.all_actions(features)  # (G, B, A)
+        q = net.critic.per_head(features.detach(), actions)  # (G, B): Q_g(s, π_g(s))
+        return -q.mean(dim=1)
 
     # -- one update ---------------------------------------------------------------------
     def update(self, batch: Batch) -> dict[str, float]:
@@ -127,6 +125,10 @@ class MultiDDPGLearner(LearnerBase):
         lr = performance_annealed(
             self.test_performance, self.config.actor_lr, self.config.actor_lr_min
         )
+        # all at the base rate: no scaling (keeps restored learners bit-identical)
+        if np.all(lr == self.config.actor_lr):
+            self.actor_lr_scale = None
+            return
         scale = torch.tensor(lr / self.config.actor_lr, dtype=torch.float32, device=self.device)
         self.actor_lr_scale = scale
 

@@ -16,8 +16,9 @@ from agents.registry import ALGORITHMS
 IMAGE = ObsSpec(frame_stack=3, image=True)
 
 
+@pytest.mark.parametrize("scored", [True, False], ids=["scored", "unscored"])
 @pytest.mark.parametrize("name", sorted(ALGORITHMS))
-def test_state_dict_round_trip_continues_bit_for_bit(name, make_batch):
+def test_state_dict_round_trip_continues_bit_for_bit(name, scored, make_batch):
     algo = ALGORITHMS[name]
     config = algo.config_cls(batch_size=4)
     n = config.n_actors
@@ -26,7 +27,8 @@ def test_state_dict_round_trip_continues_bit_for_bit(name, make_batch):
     original = algo.learner_cls(config, IMAGE, device="cpu")
     for b in batches[:2]:
         original.update(b)
-    original.set_test_performance([0.5] * n)
+    if scored:
+        original.set_test_performance([0.5] * n)
 
     buffer = io.BytesIO()
     torch.save(original.state_dict(), buffer)
@@ -36,7 +38,7 @@ def test_state_dict_round_trip_continues_bit_for_bit(name, make_batch):
     restored = algo.learner_cls(other_seed, IMAGE, device="cpu")
     restored.load_state_dict(state)
     assert restored.update_count == 2
-    assert restored.test_performance == [0.5] * n
+    assert restored.test_performance == ([0.5] if scored else [0.0]) * n
 
     for b in batches[2:]:
         assert original.update(b) == restored.update(b)

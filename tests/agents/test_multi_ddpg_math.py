@@ -41,6 +41,22 @@ def test_y_g_of_eq_4_2_by_hand_with_the_target_actor_chosen_in_turn(make_batch):
         learner.update(batch)
 
 
+def test_own_target_ablation_bootstraps_each_head_with_its_own_actor(make_batch):
+    rng = np.random.default_rng(0)
+    config = MultiDDPGConfig(n_actors=3, target_actor="own")
+    learner = MultiDDPGLearner(config, SENSORS, device="cpu")
+    learner.update(make_batch(SENSORS, 3, 8, rng))
+    batch = make_batch(SENSORS, 3, 5, rng)
+    y = learner.td_targets(batch.to_tensors(learner.device)).numpy()
+    t = learner.targets
+    f = scaled_sensors(batch.next_sensors, config.sensor_scale)
+    alive = (~batch.terminated).astype(np.float64)
+    for g in range(3):
+        q_g = critic(f, grouped_actor(f, g, t.acting.actors), t.critic)[:, g]
+        expected = batch.rewards[:, g] + 0.9 * alive * q_g
+        np.testing.assert_allclose(y[:, g], expected, rtol=1e-5, atol=1e-6)
+
+
 def test_critic_loss_is_the_sum_over_tasks_of_squared_errors_eq_4_1(make_batch):
     rng = np.random.default_rng(0)
     learner = MultiDDPGLearner(MultiDDPGConfig(critic_l2=0.0), SENSORS, device="cpu")
