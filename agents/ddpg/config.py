@@ -59,22 +59,10 @@ class DDPGConfig:
     balanced = False
 
     def __post_init__(self) -> None:
-        checks.positive(self, "critic_lr", "actor_lr", "tau", "action_max", "updates_per_step")
-        checks.positive(self, "batch_size", "action_dim", "replay_capacity")
-        checks.non_negative(self, "critic_l2", "actor_l2", "ou_theta", "ou_sigma", "ou_dt")
-        checks.non_negative(self, "learning_starts", "mlpconv_perceptrons")
+        checks.loop_and_action_settings(self)
+        checks.positive(self, "critic_lr", "actor_lr", "tau")
+        checks.non_negative(self, "critic_l2", "actor_l2", "ou_sigma", "mlpconv_perceptrons")
+        checks.non_negative(self, "task_index")
         checks.unit_interval(self, "gamma", "tau")
         checks.layer_sizes(self, "critic_hidden", "actor_hidden", "conv_channels")
-        checks.require(
-            0 <= self.critic_action_layer < len(self.critic_hidden),
-            "DDPGConfig.critic_action_layer",
-            f"an index into critic_hidden (0..{len(self.critic_hidden) - 1})",
-            self.critic_action_layer,
-        )
-        checks.require(self.task_index >= 0, "DDPGConfig.task_index", ">= 0", self.task_index)
-        checks.require(
-            all(s > 0 for s in self.sensor_scale),
-            "DDPGConfig.sensor_scale",
-            "positive scales",
-            self.sensor_scale,
-        )
+        checks.action_layer(self, "critic_action_layer", "critic_hidden")

@@ -54,14 +54,8 @@ class DQNConfig:
     balanced = False
 
     def __post_init__(self) -> None:
-        checks.positive(self, "lr", "rmsprop_eps", "batch_size", "target_update_period")
-        checks.positive(self, "replay_capacity", "updates_per_step")
-        checks.non_negative(self, "l2", "epsilon_anneal_steps", "learning_starts", "task_index")
+        checks.loop_and_action_settings(self)
+        checks.positive(self, "lr", "rmsprop_eps", "target_update_period")
+        checks.non_negative(self, "l2", "epsilon_anneal_steps", "task_index")
         checks.unit_interval(self, "gamma", "rmsprop_decay", "epsilon_start", "epsilon_end")
         checks.layer_sizes(self, "hidden", "conv_channels")
-        checks.require(
-            all(s > 0 for s in self.sensor_scale),
-            "DQNConfig.sensor_scale",
-            "positive scales",
-            self.sensor_scale,
-        )

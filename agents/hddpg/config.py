@@ -61,33 +61,20 @@ class HDDPGConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        checks.loop_and_action_settings(self)
         checks.positive(self, "n_actors", "meta_lr", "basic_lr", "actor_lr", "actor_lr_min")
-        checks.positive(self, "tau", "batch_size", "action_dim", "action_max", "updates_per_step")
-        checks.positive(self, "max_episodes", "max_episode_steps", "replay_capacity")
-        checks.positive(self, "basic_mlpconv_kernel")
-        checks.non_negative(self, "meta_l2", "basic_l2", "actor_l2", "ou_theta", "ou_dt")
+        checks.positive(self, "tau", "max_episodes", "max_episode_steps", "basic_mlpconv_kernel")
+        checks.non_negative(self, "meta_l2", "basic_l2", "actor_l2", "mlpconv_perceptrons")
         checks.non_negative(self, "ou_sigma_init", "ou_sigma_min", "epsilon_anneal_steps")
-        checks.non_negative(self, "learning_starts", "mlpconv_perceptrons")
         checks.unit_interval(self, "meta_gamma", "basic_gamma", "tau")
         checks.unit_interval(self, "epsilon_start", "epsilon_end")
         checks.layer_sizes(self, "meta_hidden", "basic_critic_hidden", "actor_hidden")
         checks.layer_sizes(self, "conv_channels")
-        checks.require(
-            0 <= self.basic_action_layer < len(self.basic_critic_hidden),
-            "HDDPGConfig.basic_action_layer",
-            f"an index into basic_critic_hidden (0..{len(self.basic_critic_hidden) - 1})",
-            self.basic_action_layer,
-        )
+        checks.action_layer(self, "basic_action_layer", "basic_critic_hidden")
         size = 4 if self.basic_mlpconv_input == "conv3" else 6
         checks.require(
             self.basic_mlpconv_kernel <= size,
             "HDDPGConfig.basic_mlpconv_kernel",
             f"<= {size} (the {self.basic_mlpconv_input} maps are {size}×{size})",
             self.basic_mlpconv_kernel,
-        )
-        checks.require(
-            all(s > 0 for s in self.sensor_scale),
-            "HDDPGConfig.sensor_scale",
-            "positive scales",
-            self.sensor_scale,
         )

@@ -55,22 +55,10 @@ class MultiDDPGConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        checks.positive(self, "n_actors", "critic_lr", "actor_lr", "tau", "batch_size")
-        checks.positive(self, "action_dim", "action_max", "updates_per_step", "replay_capacity")
-        checks.positive(self, "max_episodes", "max_episode_steps", "actor_lr_min")
-        checks.non_negative(self, "critic_l2", "actor_l2", "ou_theta", "ou_sigma", "ou_dt")
-        checks.non_negative(self, "learning_starts", "mlpconv_perceptrons")
+        checks.loop_and_action_settings(self)
+        checks.positive(self, "n_actors", "critic_lr", "actor_lr", "tau", "actor_lr_min")
+        checks.positive(self, "max_episodes", "max_episode_steps")
+        checks.non_negative(self, "critic_l2", "actor_l2", "ou_sigma", "mlpconv_perceptrons")
         checks.unit_interval(self, "gamma", "tau")
         checks.layer_sizes(self, "critic_hidden", "actor_hidden", "conv_channels")
-        checks.require(
-            0 <= self.critic_action_layer < len(self.critic_hidden),
-            "MultiDDPGConfig.critic_action_layer",
-            f"an index into critic_hidden (0..{len(self.critic_hidden) - 1})",
-            self.critic_action_layer,
-        )
-        checks.require(
-            all(s > 0 for s in self.sensor_scale),
-            "MultiDDPGConfig.sensor_scale",
-            "positive scales",
-            self.sensor_scale,
-        )
+        checks.action_layer(self, "critic_action_layer", "critic_hidden")
