@@ -4,7 +4,8 @@ For each config (the default h-DDPG with the camera, and the image-free smoke co
 
 1. **in memory** (the baseline): a ``LearnerCore`` of the experiment, its replay filled
    with synthetic transitions of the right shapes, doing sample + update in a loop in
-   this process, with the learner service's torch thread count;
+   this process, with the learner service's torch thread count — measured before and
+   after the distributed runs and averaged, so a drift in machine load hits both sides;
 2. **distributed**: a Zenoh router process, the learner service and 1, then 2,
    simulator services as separate processes (``python -m services.X``) on loopback, as
    ``hddpg up`` runs them (no evaluator); measured over a window from the learner's and
@@ -215,6 +216,14 @@ def window(a: dict, b: dict, sims: int) -> dict[str, float]:
         [sb["time_s"] - sa["time_s"] for sa, sb in zip(a["sims"], b["sims"], strict=True)]
     )
     cpu = b["cpu_s"] - a["cpu_s"]
+    waited = lb["counters"]["waited_for_experience_s"] - la["counters"]["waited_for_experience_s"]
+    credit_wait = np.mean(
+        [
+            (sb["counters"]["credit_wait_s"] - sa["counters"]["credit_wait_s"])
+            / (sb["time_s"] - sa["time_s"])
+            for sa, sb in zip(a["sims"], b["sims"], strict=True)
+        ]
+    )
     inserted = lb["counters"]["transitions_inserted"] - la["counters"]["transitions_inserted"]
     return {
         "sims": sims,
@@ -226,6 +235,9 @@ def window(a: dict, b: dict, sims: int) -> dict[str, float]:
         "policy_lag_versions": lb["gauges"].get("policy_lag_versions_mean"),
         "policy_lag_updates": lb["gauges"].get("policy_lag_updates_mean"),
         "lost_messages": lb["counters"]["lost_messages"],
+        "learner_cpu_share": cpu / dt,
+        "learner_waiting_fraction": waited / dt,
+        "sim_credit_wait_fraction": float(credit_wait),
     }
 
 
@@ -245,10 +257,15 @@ def main() -> None:
     rows = []
     for name, path in configs.items():
         exp = load_experiment(path)
-        mem = in_memory(exp, mem_s)
-        figures[f"{name}.in_memory.updates_per_s"] = mem["updates_per_s"]
-        figures[f"{name}.in_memory.updates_per_cpu_s"] = mem["updates_per_cpu_s"]
-        for w in distributed(path, (1, 2), warmup_s, window_s):
+        before = in_memory(exp, mem_s / 2)
+        windows = distributed(path, (1, 2), warmup_s, window_s)
+        after = in_memory(exp, mem_s / 2)  # before and after: the machine's drift averages out
+        mem = {k: (before[k] + after[k]) / 2 for k in ("updates_per_s", "updates_per_cpu_s")}
+        for key in ("updates_per_s", "updates_per_cpu_s"):
+            figures[f"{name}.in_memory.{key}"] = mem[key]
+            figures[f"{name}.in_memory.{key}.before"] = before[key]
+            figures[f"{name}.in_memory.{key}.after"] = after[key]
+        for w in windows:
             tag = f"{name}.sims_{w['sims']}"
             for key, value in w.items():
                 if key != "sims":
@@ -273,8 +290,13 @@ def print_table(rows) -> None:
     from rich.table import Table
 
     t = Table(title="system throughput: distributed learner vs the same learner in memory")
+    t.caption = (
+        "learner CPU: its process's CPU seconds per second; learner waits: time it "
+        "waited for experience; sims wait: time simulators waited for credit"
+    )
     for col in ("config", "sims", "env steps/s", "updates/s", "in-memory upd/s", "ratio",
-                "upd per CPU s", "in-memory", "ratio", "U", "lag (versions)"):  # fmt: skip
+                "upd per CPU s", "in-memory", "ratio", "U", "lag (versions)",
+                "learner CPU", "learner waits", "sims wait"):  # fmt: skip
         t.add_column(col, justify="right")
     for name, w, mem in rows:
         t.add_row(
@@ -283,8 +305,10 @@ def print_table(rows) -> None:
             f"{w['updates_per_cpu_s']:.1f}", f"{mem['updates_per_cpu_s']:.1f}",
             f"{w['updates_per_cpu_s'] / mem['updates_per_cpu_s']:.2f}", f"{w['achieved_u']:.3f}",
             f"{w['policy_lag_versions']:.2f}" if w["policy_lag_versions"] is not None else "-",
+            f"{w['learner_cpu_share']:.0%}", f"{w['learner_waiting_fraction']:.0%}",
+            f"{w['sim_credit_wait_fraction']:.0%}",
         )  # fmt: skip
-    Console().print(t)
+    Console(width=160).print(t)
 
 
 if __name__ == "__main__":

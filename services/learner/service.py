@@ -93,6 +93,8 @@ class LearnerService:
         self._last_status = -1.0
         self._next_checkpoint = time.monotonic() + self.settings.checkpoint_every_s
         self._waiting_s = 0.0
+        self.waited_s = 0.0
+        """Total seconds the learner thread waited for experience (a metrics counter)."""
         self._busy_since = time.monotonic()
         self._meters = {name: RateMeter() for name in ("updates", "inserts", "episodes")}
         self._resume()
@@ -324,6 +326,7 @@ class LearnerService:
         now = time.monotonic()
         busy = max(now - self._busy_since, 1e-9)
         waiting = min(1.0, self._waiting_s / busy)
+        self.waited_s += self._waiting_s
         self._busy_since, self._waiting_s = now, 0.0
         counters = {
             "updates": core.update_count,
@@ -336,6 +339,7 @@ class LearnerService:
             "evicted_by_frames": st.evicted_by_frames,
             "weights_published": self.weights_published,
             "checkpoints": self.checkpoints_written,
+            "waited_for_experience_s": self.waited_s,
             "rejected_experience": self.rejected_experience.total(),
             "rejected_eval": self.rejected_eval.total(),
             **self.rejected_experience.as_counters("rejected_experience"),

@@ -1,0 +1,89 @@
+"""Every algorithm goes through the same service pieces: a simulator's env, policy and
+recorder feed the learner core's replay, it updates, its weights load into the policy,
+and the evaluator's tests for that algorithm run (in one process, image-free)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agents.registry import algorithm
+from hddpg.config import load_toml
+from protocol.messages import ExperienceBatch
+from protocol.recorder import ExperienceRecorder
+from services.config import experiment_from_mapping
+from services.evaluator.testing import (
+    Evaluated,
+    basic_result,
+    basic_test,
+    compound_result,
+    compound_test,
+    episode_seeds,
+)
+from services.learner.core import LearnerCore
+from services.sim import make_env
+from services.sim.units import thesis_to_env
+
+SMALL = {
+    "hddpg": {"meta_hidden": [16], "basic_critic_hidden": [16, 16], "actor_hidden": [16]},
+    "multi_ddpg": {"critic_hidden": [16, 16], "actor_hidden": [16]},
+    "ddpg": {"critic_hidden": [16, 16], "actor_hidden": [16]},
+    "dqn": {"hidden": [16]},
+}
+
+
+@pytest.mark.parametrize(
+    "config",
+    ["hddpg_approach_target", "multi_ddpg_basic3", "dqn_doorway_escape", "ddpg_approach_object"],
+)
+def test_experience_from_a_real_simulator_trains_and_tests_the_algorithm(config):
+    data = load_toml(f"configs/{config}.toml")
+    name = data["agent"]["algorithm"]
+    data["agent"].update(SMALL[name], batch_size=8, learning_starts=8, replay_capacity=1000)
+    data["env"].update(image=False, max_steps=12)
+    data.setdefault("learner", {}).update(replay_capacity=1000)
+    exp = experiment_from_mapping(data)
+    policy = algorithm(name).policy_cls(exp.agent.config, exp.spec.obs_spec)
+    core = LearnerCore(exp, device="cpu")
+    env = make_env(exp.env.scenario, exp.env.config)
+    rec = ExperienceRecorder("s0", frame_stack=0)
+    obs, _ = env.reset(seed=1)
+    policy.begin_episode()
+    rec.begin_episode(obs)
+    for _ in range(60):
+        d = policy.act(obs, explore=True)
+        obs, _, terminated, truncated, info = env.step(thesis_to_env(d.action))
+        rec.record(obs, action=d.action, actor=d.actor, rewards=info["rewards"],
+                   meta_reward=info["meta_reward"], terminated=terminated,
+                   truncated=truncated, event=info["event"])  # fmt: skip
+        if terminated or truncated:
+            obs, _ = env.reset()
+            policy.begin_episode()
+            rec.begin_episode(obs)
+        if rec.pending >= 8:
+            core.ingest(ExperienceBatch.decode(rec.take().encode()))
+    updates = 0
+    while core.may_update():
+        losses = core.update()
+        updates += 1
+    # U updates per inserted transition past the minimum (DQN: one per 4 steps)
+    assert updates == math.floor(exp.updates_per_insert * (core.rate.inserts - exp.min_replay))
+    assert updates > 10 and all(np.isfinite(v) for v in losses.values())
+    version, count, arrays = core.next_weights()
+    policy.load_weights(arrays)
+    sigma, epsilon = core.exploration()
+    policy.set_exploration(sigma=sigma or None, epsilon=epsilon)
+    seeds = episode_seeds(0, 0, 2)
+    done = Evaluated(version, count, core.episodes, exp.env.scenario, "0")
+    assert exp.test_basic or exp.test_compound
+    if exp.test_basic:
+        tasks = [exp.spec.task_names.index(t) for t in exp.basic_tasks()]
+        result = basic_result(basic_test(env, policy, tasks, seeds), exp.basic_tasks(), done)
+        assert len(result.actor_reward_per_action) == exp.n_actors
+        core.learner.set_test_performance(result.actor_reward_per_action)
+    if exp.test_compound:
+        result = compound_result(compound_test(env, policy, seeds), done)
+        assert result.episodes == 2 and 0.0 <= result.success_rate <= 1.0
+    env.close()
