@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "validate everything seen on a run's keys against the schema",
     ),
     "protocol router": ("protocol.router", "run a Zenoh router for hddpg services"),
+    "router": ("protocol.router", "run a Zenoh router for hddpg services (= protocol router)"),
     "sim show": (
         "services.sim.show",
         "write top-down trajectory and camera pictures of a scenario",
