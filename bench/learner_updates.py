@@ -15,8 +15,9 @@ action prediction and replay insert/sample: the work one DDPG training step cost
 
 Systems are timed in interleaved rounds (each round times every system once) and the
 best round of each is kept, so machine noise hits all alike. The h-DDPG update's FLOPs
-are counted with torch's FlopCounterMode; its achieved FLOP/s is compared with a large
-fp32 matmul timed in the same run.
+(and every other system's, SB3's env step included) are counted with torch's
+FlopCounterMode; the h-DDPG update's achieved FLOP/s is compared with a large fp32 matmul
+timed in the same run.
 
     .venv/bin/python bench/learner_updates.py            # ~4 minutes on 2 cores
     .venv/bin/python bench/learner_updates.py --quick    # < 1 minute
@@ -170,12 +171,12 @@ def sb3_timer() -> Callable[[int], float]:
     return run
 
 
-def hddpg_flops(learner: HDDPGLearner, rng: np.random.Generator) -> float:
+def count_flops(step: Callable[[], object]) -> float:
+    """FLOPs of one call (matmuls and convolutions, forward and backward)."""
     from torch.utils.flop_counter import FlopCounterMode
 
-    batch = random_batch(4, rng)
     with FlopCounterMode(display=False) as counter:
-        learner.update(batch)
+        step()
     return float(counter.get_total_flops())
 
 
@@ -213,18 +214,28 @@ def main(argv: list[str] | None = None) -> int:
         for name, run in timers.items():
             best[name] = max(best[name], run(n_sb3 if name.startswith("sb3") else n_ours))
 
-    flops = hddpg_flops(learners["hddpg_4"][0], rng)
+    gflop = {
+        name: count_flops(lambda lrn=lrn, g=g: lrn.update(random_batch(g, rng))) / 1e9
+        for name, (lrn, g) in learners.items()
+    }
+    gflop["sb3_ddpg_cnn"] = count_flops(lambda: timers["sb3_ddpg_cnn"](1)) / 1e9
+    flops = gflop["hddpg_4"] * 1e9
     matmul = matmul_flops_per_s(1024 if args.quick else 2048, 3 if args.quick else 5)
     achieved = flops * best["hddpg_4"]
 
     sb3 = best["sb3_ddpg_cnn"]
     table = Table(title=f"Learner updates/s, batch {BATCH}, 4×64×64 uint8 + 6 sensors, CPU")
-    for col in ("system", "updates/s", "× SB3", "target"):
+    for col in ("system", "updates/s", "× SB3", "target", "GFLOP/update", "GFLOP/s"):
         table.add_column(col, justify="left" if col == "system" else "right")
     for name, v in best.items():
         target = TARGETS.get(name)
         table.add_row(
-            name, f"{v:.2f}", f"{v / sb3:.2f}", "" if target is None else f">= {target:.1f}"
+            name,
+            f"{v:.2f}",
+            f"{v / sb3:.2f}",
+            "" if target is None else f">= {target:.1f}",
+            f"{gflop[name]:.2f}",
+            f"{gflop[name] * v:.1f}",
         )
     console.print(table)
     console.print(
@@ -234,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "figures": {
             **{f"{k}_updates_per_s": round(v, 3) for k, v in best.items()},
-            "hddpg_update_gflop": round(flops / 1e9, 4),
+            **{f"{k}_gflop_per_update": round(v, 4) for k, v in gflop.items()},
             "hddpg_achieved_gflops": round(achieved / 1e9, 2),
             "matmul_fp32_gflops": round(matmul / 1e9, 2),
         },

@@ -2,11 +2,12 @@
 global pooling (§3.2), fully connected heads, a critic whose action enters at a chosen
 hidden layer, and G actors evaluated as one grouped computation.
 
-Speed notes (2-core CPU): conv stacks run in ``channels_last`` memory, which oneDNN
-convolves and back-propagates 1.3-1.6x faster than NCHW at these sizes; the G actors are
-stacked weights ``(G, in, out)`` evaluated with one matmul + ``baddbmm`` per layer, not a
-Python loop; a critic's action-entry layer splits its weight so the state part is
-computed once when the same states are paired with G different actions.
+Speed notes (2-core CPU): conv stacks run in ``channels_last`` memory (oneDNN's
+first-conv forward + weight gradient is 1.6x faster than in NCHW here, the whole stack
+~10 %); the G actors are stacked weights ``(G, in, out)`` evaluated with one matmul +
+``baddbmm`` per layer, not a Python loop; a critic's action-entry layer splits its
+weight so the state part is computed once when the same states are paired with G
+different actions.
 """
 
 from __future__ import annotations

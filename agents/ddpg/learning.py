@@ -19,7 +19,7 @@ import torch
 
 from agents.common.batch import Batch, TensorBatch
 from agents.common.learning import Exploration, LearnerBase, metrics, named
-from agents.common.optim import Owner, l2_penalty
+from agents.common.optim import Owner
 from agents.common.spec import ObsSpec
 from agents.common.targets import bootstrapped_target
 from agents.ddpg.config import DDPGConfig
@@ -45,8 +45,8 @@ def parameter_owners(net: DDPGNetworks, config: DDPGConfig) -> dict[str, Owner]:
         if config.sharing == "co_trained":
             actor += named(net.acting.trunk, "acting.trunk")
     return {
-        "critic": Owner("critic", critic, config.critic_lr),
-        "actor": Owner("actor", actor, config.actor_lr),
+        "critic": Owner("critic", critic, config.critic_lr, l2=config.critic_l2),
+        "actor": Owner("actor", actor, config.actor_lr, l2=config.actor_l2),
     }
 
 
@@ -84,13 +84,12 @@ class DDPGLearner(LearnerBase):
     def critic_loss(
         self, tb: TensorBatch, y: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """mean (Q(s, a) − y)² + L2 (eq 2.17). Returns (loss, Q(s, a), critic features of s)."""
+        """mean (Q(s, a) − y)² (eq 2.17; the critic's ``Owner`` adds the L2 term's gradient).
+        Returns (loss, Q(s, a), critic features of s)."""
         net = self.networks
         features = net.critic_features(tb.image, tb.sensors)
         q = net.critic(features, tb.action / self.config.action_max).squeeze(1)
-        loss = (q - y).pow(2).mean()
-        loss = loss + l2_penalty(self.owners["critic"].params, self.config.critic_l2)
-        return loss, q, features
+        return (q - y).pow(2).mean(), q, features
 
     def actor_loss(self, tb: TensorBatch, critic_features: torch.Tensor) -> torch.Tensor:
         """Eq 2.20: the gradient reaches the actor through a = μ(s) only.
@@ -106,8 +105,7 @@ class DDPGLearner(LearnerBase):
         else:
             actor_features = net.acting.trunk(tb.image, tb.sensors)
         q = net.critic(critic_features.detach(), net.acting.action(actor_features)).squeeze(1)
-        loss = dpg_actor_loss(q)
-        return loss + l2_penalty(self.owners["actor"].params, self.config.actor_l2)
+        return dpg_actor_loss(q)
 
     # -- one update ---------------------------------------------------------------------
     def update(self, batch: Batch) -> dict[str, float]:

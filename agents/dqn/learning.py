@@ -12,7 +12,7 @@ import torch.nn.functional as F
 
 from agents.common.batch import Batch, BatchError, TensorBatch
 from agents.common.learning import Exploration, LearnerBase, metrics, named
-from agents.common.optim import Owner, l2_penalty
+from agents.common.optim import Owner
 from agents.common.schedules import linear_anneal
 from agents.common.spec import ObsSpec
 from agents.common.targets import bootstrapped_target, hard_update
@@ -33,7 +33,8 @@ def parameter_owners(net: DQNNetworks, config: DQNConfig) -> dict[str, Owner]:
             centered=True,
         )
 
-    return {"q": Owner("q", named(net.acting, "acting"), config.lr, optimizer=rmsprop)}
+    q = named(net.acting, "acting")
+    return {"q": Owner("q", q, config.lr, optimizer=rmsprop, l2=config.l2)}
 
 
 class DQNLearner(LearnerBase):
@@ -62,7 +63,7 @@ class DQNLearner(LearnerBase):
         # the paper's error clipping: the TD error's gradient clipped to [-1, 1] = Huber δ=1
         huber = self.config.loss == "huber"
         loss = F.smooth_l1_loss(q, y, beta=1.0) if huber else F.mse_loss(q, y)
-        return loss + l2_penalty(self.owners["q"].params, self.config.l2), q
+        return loss, q
 
     def update(self, batch: Batch) -> dict[str, float]:
         tb = self._tensors(batch, None, self.config.action_dim)

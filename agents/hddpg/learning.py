@@ -31,7 +31,7 @@ import torch
 
 from agents.common.batch import Batch, BatchError, TensorBatch
 from agents.common.learning import Exploration, LearnerBase, metrics, named
-from agents.common.optim import Owner, l2_penalty
+from agents.common.optim import Owner
 from agents.common.spec import ObsSpec
 from agents.common.targets import bootstrapped_target
 from agents.hddpg.config import HDDPGConfig
@@ -53,13 +53,23 @@ def parameter_owners(net: HDDPGNetworks, config: HDDPGConfig) -> dict[str, Owner
     actors = named(a.actors, "acting.actors")
     return {
         "basic_critic": Owner(
-            "basic_critic", named(net.basic_critic, "basic_critic") + mlpconv, config.basic_lr
+            "basic_critic",
+            named(net.basic_critic, "basic_critic") + mlpconv,
+            config.basic_lr,
+            l2=config.basic_l2,
         ),
         "actors": Owner(
-            "actors", actors + mlpconv, config.actor_lr, grouped=[n for n, _ in actors]
+            "actors",
+            actors + mlpconv,
+            config.actor_lr,
+            grouped=[n for n, _ in actors],
+            l2=config.actor_l2,
         ),
         "meta_critic": Owner(
-            "meta_critic", named(a.meta_critic, "acting.meta_critic") + shared, config.meta_lr
+            "meta_critic",
+            named(a.meta_critic, "acting.meta_critic") + shared,
+            config.meta_lr,
+            l2=config.meta_l2,
         ),
     }
 
@@ -96,13 +106,11 @@ class HDDPGLearner(LearnerBase):
     def basic_critic_loss(
         self, tb: TensorBatch, maps: list[torch.Tensor], y_basic: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """mean_batch Σ_g (Q_b,g(s, a) − y_b,g)² + L2 (eq 4.1). Returns (loss, Q_b (B, G))."""
+        """mean_batch Σ_g (Q_b,g(s, a) − y_b,g)² (eq 4.1; L2 is the ``Owner``'s). (loss, Q_b)."""
         net = self.networks
         features = net.acting.basic_features(maps, tb.sensors)
         q = net.basic_critic(features, tb.action / self.config.action_max)
-        loss = (q - y_basic).pow(2).sum(dim=1).mean()
-        loss = loss + l2_penalty(self.owners["basic_critic"].params, self.config.basic_l2)
-        return loss, q
+        return (q - y_basic).pow(2).sum(dim=1).mean(), q
 
     def actor_losses(self, tb: TensorBatch, maps: list[torch.Tensor]) -> torch.Tensor:
         """Per-actor losses −mean_batch Q_b,g(s, π_g(s)) (eq 4.3): (G,).
@@ -119,12 +127,10 @@ class HDDPGLearner(LearnerBase):
     def meta_critic_loss(
         self, tb: TensorBatch, maps: list[torch.Tensor], y_meta: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """mean (Q_m(s, g_t) − y_m)² + L2 (eq 5.1), g_t the actor that chose a_t."""
+        """mean (Q_m(s, g_t) − y_m)² (eq 5.1; L2 is the ``Owner``'s), g_t the acting actor."""
         q_all = self.networks.acting.meta_q(maps, tb.sensors)
         q = q_all.gather(1, tb.actor.unsqueeze(1)).squeeze(1)
-        loss = (q - y_meta).pow(2).mean()
-        loss = loss + l2_penalty(self.owners["meta_critic"].params, self.config.meta_l2)
-        return loss, q
+        return (q - y_meta).pow(2).mean(), q
 
     # -- one update ---------------------------------------------------------------------
     def update(self, batch: Batch) -> dict[str, float]:
@@ -136,9 +142,7 @@ class HDDPGLearner(LearnerBase):
         basic_loss, q_basic = self.basic_critic_loss(tb, maps, y_basic)
         self.owners["basic_critic"].step(basic_loss)
         per_actor = self.actor_losses(tb, maps)
-        actor_loss = per_actor.sum() + l2_penalty(
-            self.owners["actors"].params, self.config.actor_l2
-        )
+        actor_loss = per_actor.sum()
         self.owners["actors"].step(actor_loss, scale=self.actor_lr_scale)
         meta_loss, q_meta = self.meta_critic_loss(tb, maps, y_meta)
         self.owners["meta_critic"].step(meta_loss)

@@ -24,7 +24,7 @@ import torch
 
 from agents.common.batch import Batch, TensorBatch
 from agents.common.learning import Exploration, LearnerBase, metrics, named
-from agents.common.optim import Owner, l2_penalty
+from agents.common.optim import Owner
 from agents.common.schedules import performance_annealed
 from agents.common.spec import ObsSpec
 from agents.common.targets import bootstrapped_target
@@ -42,8 +42,14 @@ def parameter_owners(net: MultiDDPGNetworks, config: MultiDDPGConfig) -> dict[st
     critic = named(net.critic, "critic") + named(net.acting.trunk, "acting.trunk")
     actors = named(net.acting.actors, "acting.actors")
     return {
-        "critic": Owner("critic", critic, config.critic_lr),
-        "actors": Owner("actors", actors, config.actor_lr, grouped=[n for n, _ in actors]),
+        "critic": Owner("critic", critic, config.critic_lr, l2=config.critic_l2),
+        "actors": Owner(
+            "actors",
+            actors,
+            config.actor_lr,
+            grouped=[n for n, _ in actors],
+            l2=config.actor_l2,
+        ),
     }
 
 
@@ -78,13 +84,12 @@ class MultiDDPGLearner(LearnerBase):
     def critic_loss(
         self, tb: TensorBatch, y: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """mean_batch Σ_g (Q_g(s, a) − y_g)² + L2 (eq 4.1). Returns (loss, Q (B, G), features)."""
+        """mean_batch Σ_g (Q_g(s, a) − y_g)² (eq 4.1; the L2 term is the ``Owner``'s).
+        Returns (loss, Q (B, G), features)."""
         net = self.networks
         features = net.acting.trunk(tb.image, tb.sensors)
         q = net.critic(features, tb.action / self.config.action_max)
-        loss = (q - y).pow(2).sum(dim=1).mean()
-        loss = loss + l2_penalty(self.owners["critic"].params, self.config.critic_l2)
-        return loss, q, features
+        return (q - y).pow(2).sum(dim=1).mean(), q, features
 
     def actor_losses(self, features: torch.Tensor) -> torch.Tensor:
         """Per-actor losses −mean_batch Q_g(s, π_g(s)) (eq 4.3): (G,).
@@ -104,9 +109,7 @@ class MultiDDPGLearner(LearnerBase):
         critic_loss, q, features = self.critic_loss(tb, y)
         self.owners["critic"].step(critic_loss)
         per_actor = self.actor_losses(features)
-        actor_loss = per_actor.sum() + l2_penalty(
-            self.owners["actors"].params, self.config.actor_l2
-        )
+        actor_loss = per_actor.sum()
         self.owners["actors"].step(actor_loss, scale=self.actor_lr_scale)
         self._soft_update(self.config.tau)
         self.update_count += 1

@@ -121,22 +121,32 @@ def test_with_a_frozen_critic_only_a_co_trained_conv_part_moves(sharing, trunk_m
             assert moved, n
 
 
-def test_l2_penalty_is_half_coefficient_times_squared_weights_of_owned_layers(make_batch):
+def test_l2_penalty_adds_the_gradient_of_half_coef_squared_weights_of_owned_layers(make_batch):
+    """The critic's step follows ∇(loss + 0.01·½Σ‖W‖²) over the weights it owns — the
+    shared conv part included, biases excluded — exactly ``l2_penalty``'s gradient."""
     rng = np.random.default_rng(0)
-    spec = IMAGE
-    tb = make_batch(spec, 1, 4, rng).to_tensors(torch.device("cpu"))
-    with_l2 = DDPGLearner(DDPGConfig(critic_l2=0.01), spec, device="cpu")
-    without = DDPGLearner(DDPGConfig(critic_l2=0.0), spec, device="cpu")
-    y = with_l2.td_target(tb)
-    loss_l2 = with_l2.critic_loss(tb, y)[0]
-    loss = without.critic_loss(tb, y)[0]
-    weights = [p for p in with_l2.owners["critic"].params if p.dim() >= 2]
-    expected = 0.01 * 0.5 * sum(float(w.detach().pow(2).sum()) for w in weights)
-    assert (loss_l2 - loss).item() == pytest.approx(expected, rel=1e-4)
-    # biases are not penalised; the shared conv part the critic owns is
-    assert len(weights) == sum(p.dim() >= 2 for p in with_l2.owners["critic"].params)
-    assert any(w is with_l2.networks.acting.trunk.convs.layers[0].weight for w in weights)
-    assert l2_penalty(weights, 0.0) == 0.0
+    learner = DDPGLearner(DDPGConfig(critic_l2=0.01), IMAGE, device="cpu")
+    owner = learner.owners["critic"]
+    tb = make_batch(IMAGE, 1, 4, rng).to_tensors(torch.device("cpu"))
+    y = learner.td_target(tb)
+    loss = learner.critic_loss(tb, y)[0]
+    expected = torch.autograd.grad(loss + l2_penalty(owner.params, 0.01), owner.params)
+    plain = torch.autograd.grad(learner.critic_loss(tb, y)[0], owner.params)
+
+    applied = {}
+    step = owner.optimizer.step
+    owner.optimizer.step = lambda: applied.update({id(p): p.grad.clone() for p in owner.params})
+    owner.step(learner.critic_loss(tb, y)[0])
+    owner.optimizer.step = step
+    for p, e, g0 in zip(owner.params, expected, plain, strict=True):
+        torch.testing.assert_close(applied[id(p)], e, rtol=1e-5, atol=1e-8)
+        if p.dim() >= 2:
+            torch.testing.assert_close(applied[id(p)] - g0, 0.01 * p.detach(), rtol=1e-4, atol=1e-8)
+        else:
+            torch.testing.assert_close(applied[id(p)], g0)
+    conv = learner.networks.acting.trunk.convs.layers[0].weight
+    assert any(p is conv for p in owner.params)
+    assert l2_penalty(owner.params, 0.0) == 0.0
 
 
 def test_soft_update_follows_eq_4_4(make_batch):
