@@ -13,6 +13,10 @@ Table 4-1's hyper-parameters (critic lr 1e-3, γ 0.9, actors lr 1e-4, l2 0.01, M
 OU σ 0.12, φ 0.001, S_max 100, crash punishment −0.5) on the image-free variant
 (sensors only: four ranges and two wheel speeds), one update per environment step after
 500 steps, actors taking turns one episode each, every step scored by all three tasks.
+OU σ 0.12 is read in normalised units here (``noise_units="normalized"``, 0.6 thesis
+units): all of seeds 0-4 then pass at the first test (~1 000 steps); with the default
+thesis-unit σ the straight actor finds its task later and less reliably (seeds 0-2:
+6 000, 1 000, not within 9 000 steps).
 Tests: each actor drives two 40-step episodes without noise from fixed random poses.
 """
 
@@ -28,13 +32,14 @@ from agents.multi_ddpg.acting import MultiDDPGPolicy
 from agents.multi_ddpg.config import MultiDDPGConfig
 from agents.multi_ddpg.learning import MultiDDPGLearner
 
-BUDGET_STEPS = 9000
+BUDGET_STEPS = 4000
 THRESHOLDS = np.array([0.7, 0.8, 0.8])  # straight, left, right
 SPEC = ObsSpec(frame_stack=3, image=False)
 
 
 def basic3_config(seed: int, **overrides) -> MultiDDPGConfig:
-    return MultiDDPGConfig(n_actors=3, seed=seed, **overrides)
+    settings = {"n_actors": 3, "noise_units": "normalized", "seed": seed} | overrides
+    return MultiDDPGConfig(**settings)
 
 
 def actor_scores(policy, test_env, n_actors: int, episodes: int = 2) -> np.ndarray:
