@@ -7,6 +7,9 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 CONFIG ?= configs/default.toml
 
+# numpy's OpenBLAS threads fight torch's OpenMP threads on few cores (agents/README.md).
+export OPENBLAS_NUM_THREADS ?= 1
+
 .PHONY: install test run lint bench clean
 
 $(STAMP): pyproject.toml
