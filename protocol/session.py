@@ -35,6 +35,11 @@ ENV_LISTEN = "HDDPG_ZENOH_LISTEN"
 ENV_CONFIG = "HDDPG_ZENOH_CONFIG"
 ENV_MULTICAST = "HDDPG_ZENOH_MULTICAST"
 
+CLIENT_RECONNECT = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
+"""``connect/retry`` of a client session unless its config file sets one: how often it
+tries to reach its router again after losing it (Zenoh 1.10 clients reconnect, and
+re-declare their subscribers, queryables and liveliness tokens, by themselves)."""
+
 
 @dataclass(frozen=True)
 class SessionConfig:
@@ -114,6 +119,11 @@ def build_zenoh_config(cfg: SessionConfig) -> zenoh.Config:
     multicast_on = json.loads(conf.get_json("scouting/multicast/enabled"))
     if mode == "router" and not multicast_on and _unset(conf, "scouting/delay"):
         insert("scouting/delay", 0, "scouting_delay")
+    # A client whose router went away retries with Zenoh's back-off, up to 4 s between
+    # tries (measured: back 2.9 s after a router that was gone 12 s returned); retrying
+    # at least every second bounds that, unless the file sets its own connect/retry.
+    if mode == "client" and _unset(conf, "connect/retry"):
+        insert("connect/retry", CLIENT_RECONNECT, "connect_retry")
     return conf
 
 

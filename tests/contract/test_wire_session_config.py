@@ -140,6 +140,18 @@ def test_a_router_without_multicast_does_not_wait_for_scouting():
     assert get(build_zenoh_config(SessionConfig(mode="client")), "scouting/delay") is None
 
 
+def test_a_client_retries_its_router_at_least_every_second_unless_the_file_says(tmp_path):
+    client = build_zenoh_config(loopback_client_config("tcp/127.0.0.1:7447"))
+    assert get(client, "connect/retry")["period_max_ms"] == 1000
+    assert get(build_zenoh_config(loopback_router_config()), "connect/retry") is None
+    f = tmp_path / "z.json5"
+    f.write_text('{mode: "client", connect: {retry: {period_init_ms: 5000, period_max_ms: 9000,'
+                 ' period_increase_factor: 1}}}')  # fmt: skip
+    assert get(build_zenoh_config(SessionConfig(config_file=str(f))), "connect/retry") == {
+        "period_init_ms": 5000, "period_max_ms": 9000, "period_increase_factor": 1.0
+    }  # fmt: skip
+
+
 def test_open_session_reports_an_endpoint_in_use_as_a_session_error():
     cfg = loopback_router_config()
     with open_session(cfg), pytest.raises(SessionError, match="cannot open a Zenoh session"):
