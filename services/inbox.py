@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 import zenoh
 
-from agents.common.weights import WeightsError
+from agents.common.weights import WeightsError, export_weights
 from protocol.errors import ProtocolError
 from protocol.messages import Weights
 from protocol.streams import get_latest
@@ -25,7 +26,7 @@ class Latest:
     """The newest decoded message of one stream, handed from Zenoh's thread to the loop."""
 
     def __init__(self) -> None:
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # re-entrant: ``offer`` may be called under ``cond``
         self.cond = threading.Condition(self._lock)
         self.value: Any = None
         self.fresh = False
@@ -42,18 +43,33 @@ class Latest:
             return value
 
 
-class WeightsInbox:
-    """Accepts Weights newer than what the simulator holds; refuses and counts the rest.
+def weights_shapes(policy: Any) -> dict[str, tuple[int, ...]]:
+    """The name and shape of every acting weights array ``policy`` loads."""
+    return {k: tuple(a.shape) for k, a in export_weights(policy.network).items()}
 
-    Shared by the simulator and the evaluator.
+
+class WeightsInbox:
+    """Accepts Weights newer than what the process holds and that fit its policy;
+    refuses and counts the rest by reason (one log line each, throttled).
+
+    Shared by the simulator and the evaluator. Everything is judged on Zenoh's thread
+    as the message arrives — bad checksum or encoding (the decoder), arrays that do not
+    fit ``shapes`` (``arrays``), a version below the newest accepted (``stale``) — so
+    every refused message is counted once, and a refused message never moves the
+    newest known version (a corrupt one cannot make the next genuine ones look stale).
     """
 
-    def __init__(self, log: logging.Logger, limits: Any) -> None:
+    def __init__(
+        self, log: logging.Logger, limits: Any, shapes: Mapping[str, tuple[int, ...]]
+    ) -> None:
         self.limits = limits
+        self.shapes = dict(shapes)
         self.rejects = Rejects(log, "weights")
         self.latest = Latest()
         self.version = 0
         self.update_count = 0
+        self.checksum = 0
+        """CRC-32 of the loaded weights (the message's ``checksum``)."""
 
     def on_sample(self, sample: zenoh.Sample) -> None:
         msg = decode_or_count(sample, Weights, self.limits, self.rejects)
@@ -61,13 +77,31 @@ class WeightsInbox:
             self.offer(msg)
 
     def offer(self, msg: Weights) -> None:
+        misfit = self._misfit(msg)
+        if misfit:
+            self.rejects.count("arrays", f"version {msg.version}: {misfit}")
+            return
         with self.latest.cond:
-            newest = self.latest.value.version if self.latest.value is not None else self.version
-        known = max(newest, self.version)
-        if msg.version > known:
-            self.latest.offer(msg, True)
-        elif msg.version < known:  # (equal: the same version again, e.g. a latest reply)
+            pending = self.latest.value if self.latest.fresh else None
+            known = max(pending.version if pending is not None else 0, self.version)
+            if msg.version < known:
+                stale = True
+            else:
+                stale = False
+                self.latest.offer(msg, msg.version > known)
+        if stale:  # (equal: the same version again, e.g. a latest reply)
             self.rejects.count("stale", f"version {msg.version} < newest {known}")
+
+    def _misfit(self, msg: Weights) -> str:
+        """What does not fit the policy ('' if all does)."""
+        if set(msg.arrays) != set(self.shapes):
+            missing = sorted(set(self.shapes) - set(msg.arrays))[:3]
+            extra = sorted(set(msg.arrays) - set(self.shapes))[:3]
+            return f"names: missing {missing}, unexpected {extra}"
+        for name, shape in self.shapes.items():
+            if tuple(msg.arrays[name].shape) != shape:
+                return f"{name}: shape {tuple(msg.arrays[name].shape)}, expected {shape}"
+        return ""
 
     def fetch(self, session: zenoh.Session, key: str, timeout_s: float) -> None:
         """``get`` the latest weights (a reply that does not decode is refused)."""
@@ -88,8 +122,9 @@ class WeightsInbox:
         arrays = {k: a if a.flags.writeable else np.array(a) for k, a in msg.arrays.items()}
         try:
             policy.load_weights(arrays)
-        except WeightsError as e:
+        except WeightsError as e:  # (what _misfit cannot see; the policy is untouched)
             self.rejects.count("arrays", e)
             return None
         self.version, self.update_count = int(msg.version), int(msg.update_count)
+        self.checksum = int(msg.checksum)
         return msg

@@ -28,11 +28,16 @@ import numpy as np
 import zenoh
 
 from hddpg.logs import setup_logging
-from protocol.errors import ProtocolError
+from protocol.errors import ProtocolError, SessionError
 from protocol.keys import Keys, validate_name
 from protocol.limits import Limits
 from protocol.messages import Message, Metrics
-from protocol.session import SessionConfig, add_session_arguments, session_config_from_args
+from protocol.session import (
+    SessionConfig,
+    add_session_arguments,
+    open_session,
+    session_config_from_args,
+)
 from protocol.streams import declare_publisher, decode_sample
 from services.config import Experiment, load_experiment
 from services.runs import RunFolder
@@ -212,6 +217,35 @@ def service_main(
     return int(build(ctx, stop).run())
 
 
+OPEN_RETRY_S = (0.25, 2.0)
+"""First and longest wait between two tries to open a service's session."""
+
+
+def open_service_session(
+    cfg: SessionConfig, stop: StopSignal, log: logging.Logger
+) -> zenoh.Session | None:
+    """Open the service's Zenoh session, retrying until it opens or ``stop`` is set
+    (then None). A client whose router is not up yet (compose start order, a router
+    restarting, a machine that joins early) thus waits for it instead of exiting;
+    a bad configuration (``ConfigError``) is not retried."""
+    wait_s, tries, since = OPEN_RETRY_S[0], 0, time.monotonic()
+    while not stop.is_set():
+        try:
+            session = open_session(cfg)
+        except SessionError as e:
+            tries += 1
+            if tries == 1 or tries % 30 == 0:
+                log.warning("waiting for Zenoh (try %d, retrying): %s", tries, e)
+            stop.wait(wait_s)
+            wait_s = min(wait_s * 2, OPEN_RETRY_S[1])
+            continue
+        if tries:
+            log.info("Zenoh session open after %d tries (%.1f s)", tries + 1,
+                     time.monotonic() - since)  # fmt: skip
+        return session
+    return None
+
+
 def close_session(session: zenoh.Session, declared: list[Any]) -> None:
     """Undeclare what a service declared (newest first), then close its session; a
     failing undeclare (the session already broken) does not stop the rest."""
@@ -275,22 +309,43 @@ class RateMeter:
 
 
 class Members:
-    """Live liveliness tokens under a key expression (``history``: current ones at once)."""
+    """Live liveliness tokens under a key expression (``history``: current ones at once).
 
-    def __init__(self, session: zenoh.Session, key_expr: str) -> None:
+    ``on_change(kind, name, alive)`` — ``kind`` "join" or "leave", ``name`` the token's
+    last chunk, ``alive`` the count after it — runs on Zenoh's thread: keep it short.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key_expr: str,
+        on_change: Callable[[str, str, int], None] | None = None,
+    ) -> None:
         self._lock = threading.Lock()
         self.alive: set[str] = set()
+        self.joined = 0
         self.left = 0
+        self._on_change = on_change
         self._sub = session.liveliness().declare_subscriber(key_expr, self._on, history=True)
 
     def _on(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
         with self._lock:
             if sample.kind == zenoh.SampleKind.PUT:
+                if key in self.alive:
+                    return
                 self.alive.add(key)
+                self.joined += 1
+                kind = "join"
             elif key in self.alive:
                 self.alive.discard(key)
                 self.left += 1
+                kind = "leave"
+            else:
+                return
+            alive = len(self.alive)
+        if self._on_change is not None:
+            self._on_change(kind, key.rsplit("/", 1)[-1], alive)
 
     def count(self) -> int:
         with self._lock:

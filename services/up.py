@@ -122,12 +122,16 @@ class LiveState:
     metrics: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
     evals: dict[str, dict[str, Any]] = field(default_factory=dict)
     alive: set[str] = field(default_factory=set)
+    changes: list[str] = field(default_factory=list)
+    """Liveliness changes not yet printed (``sim/1 left``), for the plain-line view."""
     received: int = 0
 
     def take(self, item: TapItem) -> None:
         if item.liveliness:
             name = "/".join(item.key.split("/")[-2:])
             (self.alive.add if item.kind == "join" else self.alive.discard)(name)
+            self.changes.append(f"{name} {'joined' if item.kind == 'join' else 'left'}")
+            del self.changes[:-100]
             return
         try:
             obj = json.loads(item.payload)
@@ -183,7 +187,8 @@ def render(state: LiveState, header: str) -> Any:
         f"{k.removeprefix('loss.')}={_fmt(v)}" for k, v in g.items() if k.startswith("loss.")
     )
     sims = Table(title="simulators", expand=True)
-    for col in ("sim", "steps", "steps/s", "episodes", "return", "weights v", "credit wait s"):
+    for col in ("sim", "steps", "steps/s", "episodes", "return", "weights v", "credit wait s",
+                "alive"):  # fmt: skip
         sims.add_column(col, justify="right")
     for (service, inst), m in sorted(state.metrics.items()):
         if service != "sim":
@@ -193,6 +198,7 @@ def render(state: LiveState, header: str) -> Any:
             inst, _fmt(sc.get("env_steps"), ".0f"), _fmt(sg.get("env_steps_per_s"), ".1f"),
             _fmt(sc.get("episodes"), ".0f"), _fmt(sg.get("return_mean"), ".2f"),
             _fmt(sg.get("weights_version"), ".0f"), _fmt(sc.get("credit_wait_s"), ".1f"),
+            "yes" if f"sim/{inst}" in state.alive else "gone",
         )  # fmt: skip
     lines = []
     if "basic" in state.evals:
@@ -355,9 +361,13 @@ class Up:
                 elapsed = time.monotonic() - self.started
                 if live is not None:
                     live.update(render(state, f"{header}  {elapsed:.0f} s, target {self.target}"))
-                elif elapsed >= next_line:
-                    print(summary_line(state, elapsed), flush=True)
-                    next_line = elapsed + 5.0
+                else:
+                    for change in state.changes:
+                        print(f"[{elapsed:6.1f} s] {change}", flush=True)
+                    if elapsed >= next_line:
+                        print(summary_line(state, elapsed), flush=True)
+                        next_line = elapsed + 5.0
+                state.changes.clear()
                 self.stop.wait(0.2)
             return 0
         finally:

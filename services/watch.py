@@ -3,7 +3,9 @@
 Connects as a Zenoh client to ``tcp/127.0.0.1:7447`` (the endpoint ``hddpg up`` listens
 on; ``--zenoh-connect`` for another) and subscribes to ``hddpg/v1/<RUN>/metrics/**`` and
 ``hddpg/v1/<RUN>/eval/*`` — or every run's, without RUN. One line per message: the
-service and instance, then its counters and gauges (metrics) or the test's figures.
+service and instance, then its counters and gauges (metrics) or the test's figures;
+and one line each time a service's liveliness token comes or goes (``sim/3 left``: that
+process stopped or was killed; ``sim/3 joined``).
 """
 
 from __future__ import annotations
@@ -49,6 +51,13 @@ def format_message(key: str, obj: dict[str, Any], *, width: int = 12) -> str:
     return f"{key}: {json.dumps(obj)[:200]}"
 
 
+def format_alive(key: str, kind: str) -> str:
+    """One line for a liveliness change: ``<run> alive sim/3 left``."""
+    parts = key.split("/")
+    run = parts[2] if len(parts) > 2 else "?"
+    return f"{run} alive {'/'.join(parts[-2:])} {'joined' if kind == 'join' else 'left'}"
+
+
 def _short(v: Any) -> str:
     if isinstance(v, float):
         return f"{v:.0f}" if v.is_integer() and abs(v) >= 100 else f"{v:.4g}"
@@ -75,7 +84,10 @@ def main(argv: list[str] | None = None) -> int:
         metrics = f"{ROOT}/{VERSION_CHUNK}/*/metrics/**"
         evals = f"{ROOT}/{VERSION_CHUNK}/*/eval/*"
     session = open_session(cfg)
-    taps = [Tap(session, evals)] + ([] if args.evals_only else [Tap(session, metrics)])
+    alive = None if args.evals_only else (metrics.rsplit("/metrics/", 1)[0] + "/alive/**")
+    taps = [Tap(session, evals)]
+    if not args.evals_only:
+        taps.append(Tap(session, metrics, alive_expr=alive))
     seen = 0
     end = None if args.duration is None else time.monotonic() + args.duration
     try:
@@ -86,6 +98,9 @@ def main(argv: list[str] | None = None) -> int:
                 if item is None:
                     continue
                 got = True
+                if item.liveliness:
+                    print(format_alive(item.key, item.kind), flush=True)
+                    continue
                 try:
                     obj = json.loads(item.payload)
                 except (ValueError, UnicodeDecodeError):

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from typing import Any
 
 import torch
@@ -25,8 +26,7 @@ import zenoh
 
 from agents.registry import algorithm
 from protocol.messages import EvalResult, LearnerStatus
-from protocol.session import open_session
-from protocol.streams import declare_alive, declare_publisher
+from protocol.streams import declare_alive, declare_publisher, has_subscribers
 from services.evaluator.plots import plot_learning_curves, read_eval_log
 from services.evaluator.testing import (
     Evaluated,
@@ -37,7 +37,7 @@ from services.evaluator.testing import (
     compound_test,
     episode_seeds,
 )
-from services.inbox import Latest, WeightsInbox
+from services.inbox import Latest, WeightsInbox, weights_shapes
 from services.runtime import (
     MetricsReporter,
     Rejects,
@@ -45,10 +45,14 @@ from services.runtime import (
     StopSignal,
     close_session,
     decode_or_count,
+    open_service_session,
 )
 from services.sim.registry import make_env
 
 log = logging.getLogger("evaluator")
+
+UNSENT_RESULTS = 16
+"""Results kept for publication while nobody subscribes (the oldest go first)."""
 
 
 def next_target(done: list[dict[str, Any]], every: int, at_start: bool) -> int:
@@ -69,7 +73,7 @@ class EvaluatorService:
         self.policy = algorithm(exp.agent.algorithm).policy_cls(
             exp.agent.config, exp.spec.obs_spec, device="cpu"
         )
-        self.weights = WeightsInbox(log, exp.limits)
+        self.weights = WeightsInbox(log, exp.limits, weights_shapes(self.policy))
         self.status = Latest()
         self.rejects = Rejects(log, "message")
         self.target = next_target(
@@ -79,6 +83,8 @@ class EvaluatorService:
         self._testing = False
         self.test_s = 0.0
         self.last: dict[str, EvalResult] = {}
+        self.unsent: deque[bytes] = deque(maxlen=UNSENT_RESULTS)
+        """Results (in eval.jsonl already) not yet published: no learner subscribed."""
         self.tasks = [exp.spec.task_names.index(t) for t in exp.basic_tasks()]
 
     def _on_status(self, sample: zenoh.Sample) -> None:
@@ -88,7 +94,11 @@ class EvaluatorService:
 
     def run(self) -> int:
         ctx, keys = self.ctx, self.ctx.keys
-        session = open_session(ctx.session)
+        session = open_service_session(ctx.session, self.stop, log)
+        if session is None:
+            self.env.close()
+            log.info("stopped before its Zenoh session opened")
+            return 0
         declared: list[Any] = []
         try:
             declared.append(declare_alive(session, keys, "evaluator", ctx.instance))
@@ -113,8 +123,13 @@ class EvaluatorService:
                     self._evaluate(session, episodes)
                 else:
                     self.stop.wait(0.1)
+                self._publish_unsent()
                 if self.metrics.due():
                     self._publish_metrics()
+            self._publish_unsent()
+            if self.unsent:
+                log.warning("%d results not published (in eval.jsonl): nobody subscribed",
+                            len(self.unsent))  # fmt: skip
             self._publish_metrics()
         finally:
             close_session(session, declared)
@@ -155,7 +170,7 @@ class EvaluatorService:
         self.test_s = time.monotonic() - t
         for result in results:
             data = result.encode(exp.limits)
-            self.publisher.put(data)
+            self.unsent.append(data)
             with self.ctx.folder.eval_log.open("ab") as f:
                 f.write(data + b"\n")
             self.last[result.kind] = result
@@ -171,6 +186,13 @@ class EvaluatorService:
                 title=f"{exp.agent.algorithm} on {exp.env.scenario} (run {self.ctx.run_id})",
             )
 
+    def _publish_unsent(self) -> None:
+        """Publish held results once a subscriber (the learner) is there: a result put
+        while it restarts, or while the router is away, would be dropped unseen, and
+        its p_g would never reach σ_g."""
+        while self.unsent and has_subscribers(self.publisher):
+            self.publisher.put(self.unsent.popleft())
+
     def _poll(self) -> bool:
         """Between test steps: keep the metrics flowing; whether to abandon the test."""
         if self.metrics.due():
@@ -180,6 +202,7 @@ class EvaluatorService:
     def _publish_metrics(self) -> None:
         gauges: dict[str, float | None] = {
             "weights_version": self.weights.version,
+            "weights_checksum": self.weights.checksum,
             "next_test_episode": self.target,
             "testing": float(self._testing),
             "last_test_s": self.test_s,

@@ -11,7 +11,8 @@ keeps it from filling. Everything else happens on the thread that calls ``run``:
 Streams (PROTOCOL.md §Streams): subscribes ``experience/*`` and ``eval/*``; publishes
 ``weights`` and ``control/exploration`` through latched publishers (``.../latest``
 answered at once for late joiners), ``learner/status``, ``metrics/learner/<instance>``
-and holds ``alive/learner/<instance>``.
+and holds ``alive/learner/<instance>``; follows the simulators' ``alive/sim/*`` tokens
+(a killed simulator is logged and counted as gone at once, a restarted one as joined).
 
 The learner publishes ExplorationControl (PROTOCOL.md: learner → sims): σ_g by eq 5.3
 from each basic EvalResult's per-actor reward per action (``set_test_performance``,
@@ -39,11 +40,11 @@ from protocol.messages import (
     LearnerStatus,
     Weights,
 )
-from protocol.session import open_session
 from protocol.streams import LatchedPublisher, declare_alive, declare_publisher
 from services.learner.checkpoint import VersionReservation, load_newest, save_checkpoint
 from services.learner.core import LearnerCore
 from services.runtime import (
+    Members,
     MetricsReporter,
     RateMeter,
     Rejects,
@@ -52,6 +53,7 @@ from services.runtime import (
     close_session,
     decode_or_count,
     derive_seed,
+    open_service_session,
     reject_reason,
 )
 
@@ -150,6 +152,10 @@ class LearnerService:
         except queue.Full:
             self.rejected_experience.count("queue_full", f"{self.experience.maxsize} queued")
 
+    def _on_sim(self, kind: str, name: str, alive: int) -> None:
+        """A simulator's liveliness token came or went (a killed process's at once)."""
+        log.info("simulator %s %s (%d alive)", name, "joined" if kind == "join" else "left", alive)
+
     def _on_eval(self, sample: zenoh.Sample) -> None:
         msg = decode_or_count(sample, EvalResult, self.ctx.experiment.limits, self.rejected_eval)
         if msg is None:
@@ -162,10 +168,15 @@ class LearnerService:
     # -- the loop ----------------------------------------------------------------------
     def run(self) -> int:
         ctx = self.ctx
-        session = open_session(ctx.session)
+        session = open_service_session(ctx.session, self.stop, log)
+        if session is None:
+            log.info("stopped before its Zenoh session opened")
+            return 0
         declared: list[Any] = []
         try:
             keys = ctx.keys
+            self.sims = Members(session, f"{keys.prefix}/alive/sim/*", self._on_sim)
+            declared.append(self.sims)
             self.weights_pub = LatchedPublisher(session, keys, "weights")
             self.control_pub = LatchedPublisher(session, keys, "control")
             self.status_pub = declare_publisher(session, "status", keys.status)
@@ -339,6 +350,8 @@ class LearnerService:
             "evicted_by_frames": st.evicted_by_frames,
             "weights_published": self.weights_published,
             "checkpoints": self.checkpoints_written,
+            "sims_joined": self.sims.joined,
+            "sims_left": self.sims.left,
             "waited_for_experience_s": self.waited_s,
             "rejected_experience": self.rejected_experience.total(),
             "rejected_eval": self.rejected_eval.total(),
@@ -356,6 +369,7 @@ class LearnerService:
             "target_u": core.rate.updates_per_insert,
             "credit": max(0, core.insert_limit - core.transitions_inserted),
             "queue_depth": self.experience.qsize(),
+            "alive_sims": self.sims.count(),
             "waiting_fraction": waiting,
             "weights_version": core.weights_version,
             "epsilon": epsilon,

@@ -36,13 +36,13 @@ import torch
 import zenoh
 
 from agents.registry import algorithm
+from hddpg.errors import HddpgError
 from protocol.backpressure import CreditGate
 from protocol.errors import ProtocolError
 from protocol.messages import ExplorationControl, LearnerStatus
 from protocol.recorder import ExperienceRecorder
-from protocol.session import open_session
-from protocol.streams import declare_alive, declare_publisher, get_latest
-from services.inbox import Latest, WeightsInbox
+from protocol.streams import declare_alive, declare_publisher, get_latest, has_subscribers
+from services.inbox import Latest, WeightsInbox, weights_shapes
 from services.runtime import (
     Members,
     MetricsReporter,
@@ -53,6 +53,7 @@ from services.runtime import (
     close_session,
     decode_or_count,
     derive_seed,
+    open_service_session,
 )
 from services.sim.registry import make_env
 from services.sim.units import thesis_to_env
@@ -80,7 +81,7 @@ class SimService:
         self.recorder = ExperienceRecorder(self.sim_id, frame_stack=spec.wire_frame_stack)
         self.gate = CreditGate()
         self.gate_lock = threading.Condition()
-        self.weights = WeightsInbox(log, exp.limits)
+        self.weights = WeightsInbox(log, exp.limits, weights_shapes(self.policy))
         self.control = Latest()
         self.control_version = 0
         self.rejects = Rejects(log, "message")
@@ -107,20 +108,34 @@ class SimService:
 
     def _on_control(self, sample: zenoh.Sample) -> None:
         limits = self.ctx.experiment.limits
-        msg = decode_or_count(sample, ExplorationControl, limits, self.rejects)
+        msg = decode_or_count(sample, ExplorationControl, limits, self.rejects, self._check_control)
         if msg is not None:
             self._offer_control(msg)
+
+    def _check_control(self, msg: ExplorationControl) -> None:
+        """σ for every actor (or one for all, or none: no OU noise); else refused here,
+        on Zenoh's thread, rather than failing in the policy at the next episode."""
+        n = self.policy.n_actors
+        if msg.sigma and len(msg.sigma) not in (1, n):
+            raise ProtocolError("ExplorationControl.sigma", f"0, 1 or {n} values", len(msg.sigma))
 
     def _offer_control(self, msg: ExplorationControl) -> None:
         with self.control.cond:
             held = self.control.value.version if self.control.value is not None else 0
-        self.control.offer(msg, msg.version > max(held, self.control_version))
+            known = max(held, self.control_version)
+            self.control.offer(msg, msg.version > known)
+        if msg.version < known:
+            self.rejects.count("stale", f"control version {msg.version} < newest {known}")
 
     # -- the loop ----------------------------------------------------------------------
     def run(self) -> int:
         ctx = self.ctx
         keys = ctx.keys
-        session = open_session(ctx.session)
+        session = open_service_session(ctx.session, self.stop, log)
+        if session is None:
+            self.env.close()
+            log.info("stopped before its Zenoh session opened")
+            return 0
         declared: list[Any] = []
         try:
             self.members = Members(session, f"{keys.prefix}/alive/sim/*")
@@ -133,12 +148,13 @@ class SimService:
             declared.append(session.declare_subscriber(keys.control, self._on_control))
             self.metrics = MetricsReporter(session, ctx, self.settings.metrics_period_s)
             log.info(
-                "sim %s of run %s: %s on %s, seed %d, session %s",
+                "sim %s of run %s: %s on %s, seed %d, incarnation %d, session %s",
                 self.sim_id,
                 ctx.run_id,
                 ctx.experiment.agent.algorithm,
                 ctx.experiment.env.scenario,
                 self.seed,
+                self.recorder.incarnation,
                 ctx.session.describe(),
             )
             if self._first_weights(session):
@@ -148,7 +164,13 @@ class SimService:
         finally:
             close_session(session, declared)
             self.env.close()
-        log.info("stopped after %d steps, %d episodes", self.steps, self.episodes)
+        log.info(
+            "stopped after %d steps, %d episodes; %d transitions sent in %d batches",
+            self.steps,
+            self.episodes,
+            self.transitions_sent,
+            self.batches,
+        )
         return 0
 
     def _first_weights(self, session: zenoh.Session) -> bool:
@@ -218,9 +240,13 @@ class SimService:
     def _begin_episode(self) -> Any:
         control = self.control.take()
         if control is not None:
-            self.control_version = control.version
-            self.sigma, self.epsilon = tuple(control.sigma), control.epsilon
-            self.policy.set_exploration(sigma=self.sigma or None, epsilon=self.epsilon)
+            try:
+                self.policy.set_exploration(sigma=control.sigma or None, epsilon=control.epsilon)
+            except HddpgError as e:  # (what _check_control cannot see): keep the last one
+                self.rejects.count("ExplorationControl", e)
+            else:
+                self.control_version = control.version
+                self.sigma, self.epsilon = tuple(control.sigma), control.epsilon
         seed = self.seed if self.episodes == 0 else None
         obs, _ = self.env.reset(seed=seed)
         self.policy.begin_episode()
@@ -253,10 +279,11 @@ class SimService:
                 if self.recorder.pending:
                     self.gate_lock.release()
                     try:
-                        self._send()
+                        sent = self._send()
                     finally:
                         self.gate_lock.acquire()
-                    continue
+                    if sent:
+                        continue
                 self.gate_lock.wait(0.1)
                 if self.metrics.due():
                     self.gate_lock.release()
@@ -267,20 +294,32 @@ class SimService:
         self.credit_wait_s += time.monotonic() - t
         return not self.stop.is_set()
 
-    def _send(self) -> None:
+    def _send(self) -> bool:
+        """Publish what the recorder holds as one batch; whether anything went out.
+
+        While no learner subscribes (it is restarting, or the router is away) nothing is
+        put — Zenoh would drop it unseen — and the recorder keeps it: it is bounded by
+        this simulator's credit, which stops the stepping when used up or stale.
+        """
+        if not self.recorder.pending or not has_subscribers(self.publisher):
+            return False
         batch = self.recorder.take()
         if batch is None:
-            return
+            return False
         self.publisher.put(batch.encode(self.ctx.experiment.limits))
         with self.gate_lock:
             self.gate.sent(len(batch))
         self.batches += 1
         self.transitions_sent += len(batch)
+        log.debug("sent seq %d: %d transitions", batch.seq, len(batch))
+        return True
 
     def _flush(self) -> None:
         """Send what is held (at shutdown: a bounded overshoot of less than one batch)."""
         with contextlib.suppress(Exception):
             self._send()
+        if self.recorder.pending:
+            log.warning("%d transitions not sent: no learner subscribed", self.recorder.pending)
 
     def _publish_metrics(self) -> None:
         counters = {
@@ -300,6 +339,8 @@ class SimService:
             "env_steps_per_s": self._steps_meter.rate(self.steps),
             "weights_version": self.weights.version,
             "weights_update_count": self.weights.update_count,
+            "weights_checksum": self.weights.checksum,
+            "pending_transitions": self.recorder.pending,
             "control_version": self.control_version,
             "return_mean": float(np.mean(returns)) if returns else None,
             "credit": self.gate.allowance,
