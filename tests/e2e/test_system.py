@@ -6,111 +6,19 @@ run folder that a second ``hddpg up --run`` resumes from."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
-import threading
-import time
 import uuid
-from collections import defaultdict
 from pathlib import Path
 
 import pytest
 import torch
-import zenoh
+from e2e_support import Observer, processes_of, wait_for
 
 from protocol.session import free_tcp_port
 
 pytestmark = pytest.mark.timeout(240)
-
-
-class RawWatcher:
-    """A plain Zenoh client: subscribes with the zenoh API and parses payloads as JSON."""
-
-    def __init__(self, endpoint: str, run: str) -> None:
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"client"')
-        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                self.session = zenoh.open(conf)
-                break
-            except zenoh.ZError:
-                assert time.monotonic() < deadline, "no router at " + endpoint
-                time.sleep(0.05)
-        self.lock = threading.Lock()
-        self.metrics: dict[tuple[str, str], dict] = {}
-        self.status: list[dict] = []
-        self.evals: list[dict] = []
-        self.experience: dict[str, int] = defaultdict(int)
-        prefix = f"hddpg/v1/{run}"
-        self.subs = [
-            self.session.declare_subscriber(f"{prefix}/metrics/**", self._metrics),
-            self.session.declare_subscriber(f"{prefix}/learner/status", self._status),
-            self.session.declare_subscriber(f"{prefix}/eval/*", self._eval),
-            self.session.declare_subscriber(f"{prefix}/experience/*", self._experience),
-        ]
-
-    def _json(self, sample) -> dict:
-        return json.loads(sample.payload.to_bytes())
-
-    def _metrics(self, sample) -> None:
-        m = self._json(sample)
-        with self.lock:
-            self.metrics[(m["service"], m["instance"])] = m
-
-    def _status(self, sample) -> None:
-        with self.lock:
-            self.status.append(self._json(sample))
-
-    def _eval(self, sample) -> None:
-        with self.lock:
-            self.evals.append(self._json(sample))
-
-    def _experience(self, sample) -> None:
-        with self.lock:
-            self.experience[str(sample.key_expr).rsplit("/", 1)[-1]] += 1
-
-    def learner(self) -> dict:
-        with self.lock:
-            return self.metrics.get(("learner", "0"), {"counters": {}, "gauges": {}})
-
-    def sim(self, i: int) -> dict:
-        with self.lock:
-            return self.metrics.get(("sim", str(i)), {"counters": {}, "gauges": {}})
-
-    def close(self) -> None:
-        for s in self.subs:
-            s.undeclare()
-        self.session.close()
-
-
-def wait_for(predicate, timeout_s: float, what: str):
-    deadline = time.monotonic() + timeout_s
-    while not (value := predicate()):
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.05)
-    return value
-
-
-def processes_of(run: str) -> list[int]:
-    """Pids of live processes whose command line names the run (read from /proc)."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit() or int(entry.name) == os.getpid():
-            continue
-        try:
-            cmdline = (entry / "cmdline").read_bytes()
-            state = (entry / "stat").read_text().split(") ", 1)[1][0]
-        except OSError:
-            continue
-        if run.encode() in cmdline and state != "Z":
-            found.append(int(entry.name))
-    return found
 
 
 def start_up(args: list[str], log: Path) -> subprocess.Popen:
@@ -127,7 +35,7 @@ def test_the_system_learns_evaluates_stops_and_resumes(tmp_path):
     runs = tmp_path / "runs"
     common = ["--run", run, "--runs-dir", str(runs), "--listen", endpoint]
     up = start_up(["configs/smoke.toml", *common, "--episodes", "1000000"], tmp_path / "up1.log")
-    watcher = RawWatcher(endpoint, run)
+    watcher = Observer(endpoint, run, experience=True)
     try:
         # transitions flow from both simulators and the learner learns at U = 1 (± 10 %)
         wait_for(lambda: len(watcher.experience) == 2, 90, "experience from 2 simulators")
@@ -172,7 +80,7 @@ def test_the_system_learns_evaluates_stops_and_resumes(tmp_path):
     # resume: the same version and update count as the checkpoint, then on to the target
     target = state["episodes"] + 30
     up = start_up([*common, "--episodes", str(target)], tmp_path / "up2.log")
-    watcher = RawWatcher(endpoint, run)
+    watcher = Observer(endpoint, run, experience=True)
     try:
         first = wait_for(lambda: watcher.status and watcher.status[0], 90, "the resumed status")
         assert (first["update_count"], first["weights_version"]) == (updates, version)

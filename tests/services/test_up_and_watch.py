@@ -13,7 +13,7 @@ from hddpg.errors import ConfigError
 from protocol.messages import EvalResult, Metrics
 from protocol.tap import TapItem
 from services.up import LiveState, connect_endpoint, render, resolve_run, summary_line
-from services.watch import format_message
+from services.watch import format_alive, format_message
 
 
 def item(msg, key="hddpg/v1/r/metrics/learner/0") -> TapItem:
@@ -49,6 +49,21 @@ def test_the_view_is_built_from_received_metrics_and_results():
     assert "1234" in text and "0.980" in text and "700" in text
     assert "success 40%" in text and "sim/1" in text and "meta_critic_loss=-" in text
     assert "episodes 56 updates 1234" in summary_line(state, 3.0)
+
+
+def test_the_view_shows_a_simulator_whose_token_went_as_gone():
+    state = LiveState()
+    for i in ("1", "2"):
+        state.take(item(Metrics("sim", i, "r", 1.0, counters={"env_steps": 7}),
+                        f"hddpg/v1/r/metrics/sim/{i}"))  # fmt: skip
+        state.take(TapItem(0.0, f"hddpg/v1/r/alive/sim/{i}", "", b"", "join", liveliness=True))
+    state.take(TapItem(0.0, "hddpg/v1/r/alive/sim/2", "", b"", "leave", liveliness=True))
+    console = Console(record=True, width=160)
+    console.print(render(state, "run r"))
+    rows = [line for line in console.export_text().splitlines() if "│" in line and " 7 " in line]
+    assert len(rows) == 2 and "yes" in rows[0] and "gone" in rows[1]
+    assert state.changes == ["sim/1 joined", "sim/2 joined", "sim/2 left"]
+    assert format_alive("hddpg/v1/r/alive/sim/2", "leave") == "r alive sim/2 left"
 
 
 def test_watch_prints_one_line_per_message():
