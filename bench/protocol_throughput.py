@@ -30,6 +30,7 @@ import os
 import platform
 import statistics
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, replace
 from importlib import metadata
@@ -190,12 +191,24 @@ def publisher(job: Job, index: int, ready, go, cpu) -> None:
         time.sleep(0.2)  # let the last puts leave before the session closes
 
 
-def end_to_end(job: Job, publishers: int) -> tuple[float, float, int]:
-    """(transitions/s received and decoded, CPU µs per transition, batches lost).
+@dataclass(frozen=True)
+class EndToEnd:
+    """One end-to-end run: rate, CPU per transition (publishers, subscriber, both), loss."""
 
-    The CPU time is the publishers' and the subscriber's, all threads, excluding the
-    router (which forwards the same bytes in both modes); it is what load on the same
-    cores disturbs least, so its ratio is the steadier one on a shared machine.
+    transitions_per_s: float
+    cpu_us: float  # publishers' and subscriber's, all threads, excluding the router
+    publisher_cpu_us: float
+    subscriber_cpu_us: float
+    lost: int
+
+
+def end_to_end(job: Job, publishers: int, deadline_s: float = 300.0) -> EndToEnd:
+    """Every batch put by ``publishers`` processes, received (and decoded) by this one.
+
+    The CPU time excludes the router (which forwards the same bytes in both modes); it
+    is what load on the same cores disturbs least, so its ratio is the steadier one on
+    a shared machine. A run that has not received every batch within ``deadline_s``
+    (a lost message would leave ``recv`` waiting forever) ends the benchmark.
     """
     import zenoh
 
@@ -216,6 +229,9 @@ def end_to_end(job: Job, publishers: int) -> tuple[float, float, int]:
         total = publishers * job.messages
         next_seq: dict[str, int] = {}
         lost = received = 0
+        watchdog = threading.Timer(deadline_s, _give_up, (job, received, total))
+        watchdog.daemon = True
+        watchdog.start()
         t0, cpu0 = time.perf_counter(), time.process_time()
         go.set()
         while received < total:
@@ -225,12 +241,33 @@ def end_to_end(job: Job, publishers: int) -> tuple[float, float, int]:
                 got = ExperienceBatch.decode(payload)
                 lost += got.seq - next_seq.get(got.sim, 0)
                 next_seq[got.sim] = got.seq + 1
-        elapsed, cpu_s = time.perf_counter() - t0, time.process_time() - cpu0
-        cpu_s += sum(cpu.get(timeout=60) for _ in procs)
+        elapsed, sub_cpu_s = time.perf_counter() - t0, time.process_time() - cpu0
+        watchdog.cancel()
+        pub_cpu_s = sum(cpu.get(timeout=60) for _ in procs)
         for p in procs:
             p.join(timeout=30)
-    transitions = total * job.batch
-    return transitions / elapsed, cpu_s / transitions * 1e6, lost
+    per = 1e6 / (total * job.batch)
+    return EndToEnd(total * job.batch / elapsed, (pub_cpu_s + sub_cpu_s) * per, pub_cpu_s * per,
+                    sub_cpu_s * per, lost)  # fmt: skip
+
+
+def summarise(runs: list[EndToEnd], prefix: str, publishers: int) -> dict[str, float]:
+    """The medians of a set of runs as named figures (``prefix`` "raw_" for the baseline)."""
+    names = {
+        "transitions_per_s": "transitions_per_s",
+        "cpu_us": "cpu_us_per_transition",
+        "publisher_cpu_us": "publisher_cpu_us_per_transition",
+        "subscriber_cpu_us": "subscriber_cpu_us_per_transition",
+    }
+    return {
+        f"{prefix}{figure}_{publishers}_pub": statistics.median(getattr(e, field) for e in runs)
+        for field, figure in names.items()
+    }
+
+
+def _give_up(job: Job, received: int, total: int) -> None:
+    print(f"end to end ({job.run}): not every batch arrived in time; giving up", flush=True)
+    os._exit(1)
 
 
 # ---------------------------------------------------------------- weights latency
@@ -306,6 +343,11 @@ def report(console: Console, figures: dict, ratios: dict, title: str, params: in
                      f"{f[f'cpu_us_per_transition_{n}_pub']:.1f}",
                      f"{f[f'raw_cpu_us_per_transition_{n}_pub']:.1f}",
                      f"{r[f'cpu_vs_raw_{n}_pub']:.2f}×", ""))  # fmt: skip
+        for side in ("publisher", "subscriber"):
+            ours, raw = (f[f"{p}{side}_cpu_us_per_transition_{n}_pub"] for p in ("", "raw_"))
+            rows.append(
+                (f"    of which {side}s", f"{ours:.1f}", f"{raw:.1f}", f"{ours / raw:.2f}×")
+            )
     rows.append((f"weights latency ms, {params / 1e6:g} M params (vs raw put)",
                  f"{f['weights_latency_ms']:.1f}", f"{f['raw_weights_latency_ms']:.1f}",
                  f"{r['weights_latency_vs_raw']:.2f}×", ""))  # fmt: skip
@@ -344,27 +386,24 @@ def main(argv: list[str] | None = None) -> int:
         with router_process(config_file=conf) as endpoint:
             for n in (1, 2, 4):
                 console.print(f"end to end, {n} publisher(s) ...")
-                ours, raw, ours_cpu, raw_cpu = [], [], [], []
+                ours: list[EndToEnd] = []
+                raw: list[EndToEnd] = []
                 for r in range(rounds):  # alternate so drifting load hits both alike
                     job = Job(endpoint, conf, f"bench-{n}-{r}", False, messages, args.batch)
-                    rate, cpu_us, lost = end_to_end(job, n)
-                    if lost:
-                        raise SystemExit(f"{lost} batches lost with {n} publishers")
-                    ours.append(rate)
-                    ours_cpu.append(cpu_us)
-                    rate, cpu_us, _ = end_to_end(
-                        replace(job, run=f"bench-{n}-{r}-raw", raw=True), n
-                    )
-                    raw.append(rate)
-                    raw_cpu.append(cpu_us)
-                med = statistics.median
-                figures[f"transitions_per_s_{n}_pub"] = med(ours)
-                figures[f"raw_transitions_per_s_{n}_pub"] = med(raw)
-                figures[f"cpu_us_per_transition_{n}_pub"] = med(ours_cpu)
-                figures[f"raw_cpu_us_per_transition_{n}_pub"] = med(raw_cpu)
+                    ours.append(end_to_end(job, n))
+                    if ours[-1].lost:
+                        raise SystemExit(f"{ours[-1].lost} batches lost with {n} publishers")
+                    raw.append(end_to_end(replace(job, run=f"bench-{n}-{r}-raw", raw=True), n))
+                for prefix, runs in (("", ours), ("raw_", raw)):
+                    figures.update(summarise(runs, prefix, n))
                 figures[f"lost_batches_{n}_pub"] = 0
-                ratios[f"time_vs_raw_{n}_pub"] = med(raw) / med(ours)
-                ratios[f"cpu_vs_raw_{n}_pub"] = med(ours_cpu) / med(raw_cpu)
+                f = figures
+                ratios[f"time_vs_raw_{n}_pub"] = (
+                    f[f"raw_transitions_per_s_{n}_pub"] / f[f"transitions_per_s_{n}_pub"]
+                )
+                ratios[f"cpu_vs_raw_{n}_pub"] = (
+                    f[f"cpu_us_per_transition_{n}_pub"] / f[f"raw_cpu_us_per_transition_{n}_pub"]
+                )
             console.print(f"weights latency, {args.weights_params:,} parameters ...")
             job = Job(endpoint, conf, "bench-weights", False, weight_msgs)
             ours_s = weights_latency(job, args.weights_params)

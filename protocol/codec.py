@@ -16,6 +16,7 @@ is a ``ProtocolError`` naming the field.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import types
 import typing
@@ -25,6 +26,7 @@ from typing import Any, TypeVar
 import msgpack
 import numpy as np
 
+from protocol import canonical
 from protocol.errors import ProtocolError
 from protocol.limits import DEFAULT_LIMITS, Limits
 from protocol.messages import (
@@ -37,6 +39,7 @@ from protocol.messages import (
     Metrics,
     Weights,
     check_int,
+    sizes_within,
 )
 
 M = TypeVar("M", bound=Message)
@@ -88,7 +91,7 @@ def encode(msg: Message, limits: Limits = DEFAULT_LIMITS) -> bytes:
     """Check ``msg`` against the spec and return its bytes."""
     msg.check(limits)
     if isinstance(msg, ExperienceBatch):
-        data = msgpack.packb(_experience_to_wire(msg), use_bin_type=True)
+        data = canonical.encode(msg)  # the bytes of msgpack.packb(experience_to_wire(msg))
         bound = limits.max_bulk_bytes
     elif isinstance(msg, Weights):
         data = msgpack.packb(_weights_to_wire(msg), use_bin_type=True)
@@ -108,7 +111,7 @@ def decode(cls: type[M], data: Any, limits: Limits | None = None) -> M:
     limits = limits or DEFAULT_LIMITS
     raw = _as_bytes(data, cls.__name__)
     if cls is ExperienceBatch:
-        return _experience_from_wire(_unpack(raw, cls, limits), limits)  # type: ignore[return-value]
+        return _decode_experience(raw, limits)  # type: ignore[return-value]
     if cls is Weights:
         return _weights_from_wire(_unpack(raw, cls, limits), limits)  # type: ignore[return-value]
     if cls in JSON_TYPES:
@@ -132,22 +135,28 @@ def _as_bytes(data: Any, where: str) -> bytes | bytearray | memoryview:
     return data
 
 
+@functools.lru_cache(maxsize=8)
+def _unpacker(limits: Limits) -> functools.partial:
+    """``msgpack.unpackb`` with every size bound set from ``limits``, extension types refused."""
+    return functools.partial(
+        msgpack.unpackb,
+        raw=False,
+        use_list=True,
+        strict_map_key=True,
+        max_str_len=4 * max(limits.max_string_len, limits.max_name_len, 64),  # UTF-8
+        max_bin_len=limits.max_bulk_bytes,
+        max_array_len=max(limits.max_transitions, limits.max_weight_arrays, 64),
+        max_map_len=256,
+        max_ext_len=0,
+    )
+
+
 def _unpack(raw: bytes | bytearray | memoryview, cls: type[Message], limits: Limits) -> dict:
     name = cls.__name__
     if len(raw) > limits.max_bulk_bytes:
         raise ProtocolError(name, f"at most {limits.max_bulk_bytes} bytes", f"{len(raw)} bytes")
     try:
-        obj = msgpack.unpackb(
-            raw,
-            raw=False,
-            use_list=True,
-            strict_map_key=True,
-            max_str_len=4 * max(limits.max_string_len, limits.max_name_len, 64),  # UTF-8
-            max_bin_len=limits.max_bulk_bytes,
-            max_array_len=max(limits.max_transitions, limits.max_weight_arrays, 64),
-            max_map_len=256,
-            max_ext_len=0,
-        )
+        obj = _unpacker(limits)(raw)
     except (ValueError, msgpack.UnpackException, RecursionError) as e:
         raise ProtocolError(
             name, "a well-formed msgpack map", str(e)[:120] or type(e).__name__
@@ -245,7 +254,9 @@ def array_from_wire(
 # ---------------------------------------------------------------- ExperienceBatch
 
 
-def _experience_to_wire(b: ExperienceBatch) -> dict:
+def experience_to_wire(b: ExperienceBatch) -> dict:
+    """The wire map of a batch (PROTOCOL.md §ExperienceBatch); ``msgpack.packb`` of it is
+    byte for byte what ``encode`` writes through ``protocol.canonical``."""
     out: dict[str, Any] = {
         "schema": b.SCHEMA,
         "sim": b.sim,
@@ -256,6 +267,27 @@ def _experience_to_wire(b: ExperienceBatch) -> dict:
         out[name] = array_to_wire(getattr(b, name), wire_name)
     out["event"] = list(b.event)
     return out
+
+
+def _decode_experience(raw: bytes | bytearray | memoryview, limits: Limits) -> ExperienceBatch:
+    """The canonical form of a recent batch shape is viewed in place (``protocol.canonical``);
+    anything else is parsed by msgpack and checked field by field."""
+    if len(raw) > limits.max_bulk_bytes:
+        raise ProtocolError(
+            "ExperienceBatch", f"at most {limits.max_bulk_bytes} bytes", f"{len(raw)} bytes"
+        )
+    data = raw if type(raw) is bytes else bytes(raw)  # views must not see later writes
+    found = canonical.recognise(data, _unpacker(limits))
+    if found is not None:
+        batch = ExperienceBatch.from_checked_arrays(found[0])
+        dims = found[1]  # the shapes agree with each other: they are the layout's
+        m, n, k, g = dims[0], dims[3], dims[4], dims[7]
+        agreed = len(batch.event) == n and sizes_within(limits, dims)
+        batch._check(limits, (m, n, k, g) if agreed else None)
+        return batch
+    batch = _experience_from_wire(_unpack(data, ExperienceBatch, limits), limits)
+    canonical.LAYOUTS.get(canonical.dims_of(batch))  # the next batch of this shape: in place
+    return batch
 
 
 def _experience_from_wire(obj: dict, limits: Limits) -> ExperienceBatch:

@@ -14,7 +14,9 @@ buffer (zero copy) — ``np.array(x)`` gives a writable copy where one is needed
 from __future__ import annotations
 
 import math
+import operator
 import re
+import sys
 import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -48,15 +50,11 @@ class Message:
 
     def encode(self, limits: Limits = DEFAULT_LIMITS) -> bytes:
         """The message's bytes on the wire (checked first; raises ``ProtocolError``)."""
-        from protocol import codec
-
         return codec.encode(self, limits)
 
     @classmethod
     def decode(cls, data: bytes | bytearray | memoryview, limits: Limits | None = None) -> Self:
         """Parse and check ``data``; every malformed input raises ``ProtocolError``."""
-        from protocol import codec
-
         return codec.decode(cls, data, limits)
 
 
@@ -231,12 +229,104 @@ class ExperienceBatch(Message):
         return batch
 
     def check(self, limits: Limits = DEFAULT_LIMITS) -> None:
-        """Every rule of PROTOCOL.md §ExperienceBatch (shapes, ranges, stacks), vectorised."""
+        """Every rule of PROTOCOL.md §ExperienceBatch (shapes, ranges, stacks).
+
+        It runs on every batch twice (sender and receiver), so the common case is a few
+        whole-batch operations — tuple compares for the shapes, C-level byte scans over
+        the joined columns for signs, finiteness and booleans, a handful of numpy
+        reductions — and the exact per-field checks run only to name what is wrong.
+        """
+        self._check(limits, self._agreed_dims(limits))
+
+    def _check(self, limits: Limits, dims: tuple[int, int, int, int] | None) -> None:
+        """``check``, given ``dims`` = (m, n, k, G) when the shapes are known to agree with
+        each other and ``limits`` (the decoder knows it from the message's layout)."""
         p = "ExperienceBatch"
-        check_name(self.sim, f"{p}.sim")
-        check_int(self.incarnation, f"{p}.incarnation", 0, U64_MAX)
-        check_int(self.seq, f"{p}.seq", 0, U64_MAX)
-        # shapes first: every later check relies on them (tuple compares are cheap)
+        if type(self.sim) is not str or self.sim not in _VALID_SIMS:
+            check_name(self.sim, f"{p}.sim")
+            if len(_VALID_SIMS) > 4096:
+                _VALID_SIMS.clear()
+            _VALID_SIMS.add(self.sim)
+        for name in ("incarnation", "seq"):
+            value = getattr(self, name)
+            if type(value) is not int or not 0 <= value <= U64_MAX:
+                check_int(value, f"{p}.{name}", 0, U64_MAX)  # numpy integers are fine too
+        if dims is None:
+            self._check_shapes(limits)  # raises, naming the first field that disagrees
+            raise ProtocolError(p, "shapes that agree with each other and the limits")
+        m, n, k, g = dims
+        ids, stack, step = self.frame_ids, self.stack, self.step
+        if m > 1 and not _increasing(ids):
+            raise ProtocolError(
+                f"{p}.frame_ids", "strictly increasing ids", "a repeat or a step back"
+            )
+        if m and ids[0] < 0:  # increasing: the first is the smallest
+            raise ProtocolError(f"{p}.frame_ids[0]", "a value >= 0", str(ids[0]))
+        ints = (stack, self.next_stack, self.actor, self.episode, step, self.weights_version)
+        if not (_LITTLE_ENDIAN and _joined(ints)[7::8].isascii()):  # every sign byte < 0x80
+            _nonnegative(self, f"{p}.", *_INT_COLUMNS)
+        floats = (self.sensors, self.next_sensors, self.action, self.rewards, self.meta_reward)
+        if not (_LITTLE_ENDIAN and not _joined(floats)[3::4].translate(None, _NOT_TOP_BYTE_7F)):
+            _finite(self, f"{p}.", *_FLOAT_COLUMNS)  # (a top byte 0x7f/0xff: |x| >= 2**127)
+        if _joined((self.terminated, self.truncated)).translate(None, b"\x00\x01"):
+            for name in ("terminated", "truncated"):
+                if _joined((getattr(self, name),)).translate(None, b"\x00\x01"):
+                    raise ProtocolError(
+                        f"{p}.{name}.data", "booleans as bytes 0 or 1", "other bytes"
+                    )
+        if n and _largest(self.actor) >= g:
+            i = int(np.flatnonzero(self.actor >= g)[0])
+            raise ProtocolError(
+                f"{p}.actor[{i}]",
+                f"an actor index < {g} (the reward vector's length)",
+                str(self.actor[i]),
+            )
+        if _nones(self.event) != n:
+            for i, ev in enumerate(self.event):
+                if ev is not None and not (
+                    type(ev) is str
+                    and len(ev) <= limits.max_string_len
+                    and _EVENT_NAME.fullmatch(ev)
+                ):
+                    raise ProtocolError(
+                        f"{p}.event[{i}]", "null or a lower-case event name", repr(ev)[:80]
+                    )
+        if n and k:
+            # an aligned zero step is 8 zero bytes: without them no row is a reset
+            if (not _LITTLE_ENDIAN or _ZERO_I64 in _joined((step,))) and (reset := step == 0).any():
+                rows = stack[reset]
+                if (rows != rows[:, :1]).any():
+                    i = int(np.flatnonzero(reset & (stack != stack[:, :1]).any(axis=1))[0])
+                    raise ProtocolError(
+                        f"{p}.stack[{i}]", "the reset frame's id repeated k times at step 0"
+                    )
+            if k > 1 and self.next_stack[:, :-1].tobytes() != stack[:, 1:].tobytes():
+                i = int(np.flatnonzero((self.next_stack[:, :-1] != stack[:, 1:]).any(axis=1))[0])
+                raise ProtocolError(
+                    f"{p}.next_stack[{i}]", "stack[1:] followed by the new frame's id"
+                )
+
+    def _agreed_dims(self, limits: Limits) -> tuple[int, int, int, int] | None:
+        """(m, n, k, G) when every shape agrees and is within ``limits``, else None."""
+        try:
+            (m,), (_, h, w), (n, k) = self.frame_ids.shape, self.frames.shape, self.stack.shape
+            (_, s), (_, g) = self.sensors.shape, self.rewards.shape
+        except ValueError:  # a wrong number of dimensions
+            return None
+        one = (n,)
+        want = ((m, h, w), (n, k), (n, s), (n, s), (n, limits.action_dim), one, (n, g), one, one,
+                one, one, one, one)  # fmt: skip
+        got = (self.frames.shape, self.next_stack.shape, self.sensors.shape,
+               self.next_sensors.shape, self.action.shape, self.actor.shape, self.rewards.shape,
+               self.meta_reward.shape, self.terminated.shape, self.truncated.shape,
+               self.episode.shape, self.step.shape, self.weights_version.shape)  # fmt: skip
+        ok = got == want and len(self.event) == n
+        ok = ok and sizes_within(limits, (m, h, w, n, k, s, limits.action_dim, g))
+        return (m, n, k, g) if ok else None
+
+    def _check_shapes(self, limits: Limits) -> None:
+        """The shape rules one by one, naming the first field that breaks one."""
+        p = "ExperienceBatch"
         ids, frames, stack = self.frame_ids, self.frames, self.stack
         if ids.ndim != 1:
             _shape(ids, f"{p}.frame_ids", (None,))
@@ -287,44 +377,65 @@ class ExperienceBatch(Message):
             raise ProtocolError(
                 f"{p}.event", f"{n} entries (one per transition)", str(len(self.event))
             )
-        # values: one reduction over all the integer columns, one over all the floats
-        if m > 1 and (ids[1:] <= ids[:-1]).any():
-            raise ProtocolError(
-                f"{p}.frame_ids", "strictly increasing ids", "a repeat or a step back"
-            )
-        if m and ids[0] < 0:  # increasing: the first is the smallest
-            raise ProtocolError(f"{p}.frame_ids[0]", "a value >= 0", str(ids[0]))
-        _nonnegative(self, f"{p}.", "stack", "next_stack", "actor", "episode", "step",
-                     "weights_version")  # fmt: skip
-        _finite(self, f"{p}.", "sensors", "next_sensors", "action", "rewards", "meta_reward")
-        if n and self.actor.max() >= g:
-            i = int(np.flatnonzero(self.actor >= g)[0])
-            raise ProtocolError(
-                f"{p}.actor[{i}]",
-                f"an actor index < {g} (the reward vector's length)",
-                str(self.actor[i]),
-            )
-        for i, ev in enumerate(self.event):
-            if ev is not None and not (
-                type(ev) is str and len(ev) <= limits.max_string_len and _EVENT_NAME.fullmatch(ev)
-            ):
-                raise ProtocolError(
-                    f"{p}.event[{i}]", "null or a lower-case event name", repr(ev)[:80]
-                )
-        if n and k:
-            reset = self.step == 0
-            if reset.any():
-                rows = stack[reset]
-                if (rows != rows[:, :1]).any():
-                    i = int(np.flatnonzero(reset & (stack != stack[:, :1]).any(axis=1))[0])
-                    raise ProtocolError(
-                        f"{p}.stack[{i}]", "the reset frame's id repeated k times at step 0"
-                    )
-            if k > 1 and not np.array_equal(self.next_stack[:, :-1], stack[:, 1:]):
-                i = int(np.flatnonzero((self.next_stack[:, :-1] != stack[:, 1:]).any(axis=1))[0])
-                raise ProtocolError(
-                    f"{p}.next_stack[{i}]", "stack[1:] followed by the new frame's id"
-                )
+
+
+def sizes_within(limits: Limits, dims: tuple[int, ...]) -> bool:
+    """Whether a batch of sizes ``dims`` = (m frames, H, W px, n transitions, k stacked
+    frames, S sensors, A action values, G actors) is within ``limits``."""
+    m, h, w, n, k, s, a, g = dims
+    return (
+        m <= limits.max_frames
+        and n <= limits.max_transitions
+        and k <= limits.max_frame_stack
+        and s <= limits.max_sensor_dim
+        and a == limits.action_dim
+        and g <= limits.max_actors
+        and (g >= 1 or not n)
+        and (not m or (1 <= h <= limits.max_frame_height and 1 <= w <= limits.max_frame_width))
+    )
+
+
+_LITTLE_ENDIAN = sys.byteorder == "little"
+"""The byte scans read the joined columns as little-endian int64/float32 (native here)."""
+_INT_COLUMNS = ("stack", "next_stack", "actor", "episode", "step", "weights_version")
+_FLOAT_COLUMNS = ("sensors", "next_sensors", "action", "rewards", "meta_reward")
+_NOT_TOP_BYTE_7F = bytes(b for b in range(256) if b & 0x7F != 0x7F)
+"""A float32 is finite unless its exponent bits are all ones; its top byte is then 0x7f
+or 0xff. Deleting every other top byte leaves nothing when all values are finite."""
+_ZERO_I64 = bytes(8)
+
+
+_VALID_SIMS: set[str] = set()
+"""Simulator ids already found valid (a learner sees the same few in every batch)."""
+_SMALL = 64
+"""Below about this many elements a Python loop over ``tolist()`` beats numpy's per-call
+overhead (the common batch has 32 transitions)."""
+
+
+def _increasing(ids: np.ndarray) -> bool:
+    if len(ids) <= _SMALL:
+        values = ids.tolist()
+        return all(map(operator.lt, values, values[1:]))
+    return bool((ids[1:] > ids[:-1]).all())
+
+
+def _nones(values: tuple) -> int:
+    try:
+        return values.count(None)
+    except (ValueError, TypeError):  # an element whose == None is not a bool (an array)
+        return -1
+
+
+def _largest(values: np.ndarray) -> int:
+    return max(values.tolist()) if len(values) <= _SMALL else int(values.max())
+
+
+def _joined(arrays: Sequence[np.ndarray]) -> bytes:
+    """The arrays' bytes end to end, in one C-level copy (a strided view is made contiguous)."""
+    try:
+        return b"".join(arrays)
+    except (BufferError, TypeError):
+        return b"".join(np.ascontiguousarray(a) for a in arrays)
 
 
 def _nonnegative(msg: object, prefix: str, *names: str) -> None:
@@ -635,3 +746,6 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     Metrics,
 )
 BY_SCHEMA: dict[str, type[Message]] = {cls.SCHEMA: cls for cls in MESSAGE_TYPES}
+
+# the byte layout lives in protocol.codec, which needs the classes above (hence imported last)
+from protocol import codec  # noqa: E402

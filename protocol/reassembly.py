@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections import OrderedDict
 from collections.abc import Hashable
 from dataclasses import dataclass, field
+from itertools import repeat
 
 import numpy as np
 
@@ -33,7 +34,9 @@ class FrameStore:
     """A bounded ring of frames addressed by ``(source, frame_id)``.
 
     The pixel array is allocated once, at the first ``put``, as ``(capacity, H, W)``
-    uint8; all frames must share that shape.
+    uint8; all frames must share that shape. Each source has its own ``frame id → slot``
+    dict, so a batch's frames are stored and looked up with a few C-level dict
+    operations and one copy of the pixels, not a Python step per frame.
     """
 
     def __init__(self, capacity: int, frame_shape: tuple[int, int] | None = None) -> None:
@@ -42,12 +45,14 @@ class FrameStore:
         self.capacity = capacity
         self.frame_shape = frame_shape
         self.pixels: np.ndarray | None = None
-        self._index: dict[tuple[Hashable, int], int] = {}
-        self._key_at: list[tuple[Hashable, int] | None] = [None] * capacity
+        self._slot_of: dict[Hashable, dict[int, int]] = {}  # source -> frame id -> slot
+        self._owner: list[Hashable | None] = [None] * capacity  # the source held at each slot
+        self._id_at: list[int] = [0] * capacity  # and its frame id
+        self._count = 0
         self._cursor = 0
 
     def __len__(self) -> int:
-        return len(self._index)
+        return self._count
 
     def put(self, source: Hashable, ids: np.ndarray, frames: np.ndarray) -> np.ndarray:
         """Store ``frames[i]`` as ``(source, ids[i])``, evicting the oldest; return the slots."""
@@ -65,28 +70,59 @@ class FrameStore:
             )
         if m > self.capacity:  # only the newest `capacity` frames can be kept
             ids, frames, m = ids[-self.capacity :], frames[-self.capacity :], self.capacity
-        slots = (self._cursor + np.arange(m)) % self.capacity
-        for slot, frame_id in zip(slots.tolist(), ids.tolist(), strict=True):
-            old = self._key_at[slot]
-            if old is not None:
-                self._index.pop(old, None)
-            key = (source, frame_id)
-            self._index[key] = slot
-            self._key_at[slot] = key
-        self.pixels[slots] = frames
-        self._cursor = int(slots[-1] + 1) % self.capacity
-        return slots
+        start = self._cursor
+        first = min(m, self.capacity - start)  # slots start.. up to the ring's end, then 0..
+        runs = [(start, start + first)] + ([(0, m - first)] if first < m else [])
+        id_list = ids.tolist()
+        done = 0
+        for lo, hi in runs:
+            self._forget(lo, hi)
+            held = self._slot_of.setdefault(source, {})
+            before = len(held)
+            part = id_list[done : done + hi - lo]
+            self._owner[lo:hi] = [source] * (hi - lo)
+            self._id_at[lo:hi] = part
+            held.update(zip(part, range(lo, hi), strict=True))  # an id stored again: moved
+            self._count += len(held) - before
+            self.pixels[lo:hi] = frames[done : done + hi - lo]
+            done += hi - lo
+        self._cursor = (start + m) % self.capacity
+        return (start + np.arange(m)) % self.capacity
+
+    def _forget(self, lo: int, hi: int) -> None:
+        """Drop the frames held in slots lo..hi-1 from their sources' dicts."""
+        owners, ids = self._owner[lo:hi], self._id_at[lo:hi]
+        first = owners[0]
+        held = self._slot_of.get(first) if owners.count(first) == len(owners) else None
+        if held is not None and list(map(held.get, ids)) == list(range(lo, hi)):
+            for frame_id in ids:  # the usual case: one source's frames, none moved since
+                del held[frame_id]
+            self._count -= hi - lo
+            if not held:
+                del self._slot_of[first]
+            return
+        for slot, source, frame_id in zip(range(lo, hi), owners, ids, strict=True):
+            if source is None:
+                continue
+            held = self._slot_of.get(source)
+            if held is not None and held.get(frame_id) == slot:  # (not moved since)
+                del held[frame_id]
+                self._count -= 1
+                if not held:
+                    del self._slot_of[source]
 
     def slots(self, source: Hashable, ids: np.ndarray) -> np.ndarray:
         """The slot of each ``(source, id)`` (same shape as ``ids``), -1 where not held."""
         ids = np.asarray(ids, dtype=np.int64)
-        if ids.size == 0:
-            return np.zeros(ids.shape, dtype=np.int64)
+        held = self._slot_of.get(source)
+        if ids.size == 0 or not held:
+            return np.full(ids.shape, -1, dtype=np.int64)
+        low, high = int(ids.min()), int(ids.max())
+        if high - low < 2 * ids.size + 16:  # a few consecutive ids (stacks): a small table
+            table = np.fromiter(map(held.get, range(low, high + 1), repeat(-1)), np.int64)
+            return table[ids - low]
         unique, inverse = np.unique(ids, return_inverse=True)
-        index = self._index
-        found = np.fromiter(
-            (index.get((source, i), -1) for i in unique.tolist()), np.int64, len(unique)
-        )
+        found = np.fromiter(map(held.get, unique.tolist(), repeat(-1)), np.int64, len(unique))
         return found[inverse].reshape(ids.shape)
 
     def gather(self, slots: np.ndarray) -> np.ndarray:
@@ -101,7 +137,9 @@ class Transitions:
     """Reassembled transitions of one batch (names and dtypes of ``agents.common.batch.Batch``).
 
     ``image``/``next_image`` are ``(n, k, H, W)`` uint8 (oldest frame first), or None in
-    the image-free variant.
+    the image-free variant. When every transition of the batch is kept, the other
+    arrays are the batch's own (read-only views of the message when it was decoded):
+    ``np.array(x)`` gives a writable copy.
     """
 
     sim: str
@@ -170,42 +208,38 @@ class Reassembler:
         st.messages += 1
         n, k = len(batch), batch.frame_stack
         if n == 0 or k == 0:
-            keep = np.ones(n, dtype=bool)
             st.transitions += n
-            return self._select(batch, keep, None, None)
-        slots = self.frames.slots(source, np.concatenate([batch.stack, batch.next_stack], axis=1))
-        keep = (slots >= 0).all(axis=1)
-        st.missing_frame_transitions += int(n - keep.sum())
-        st.transitions += int(keep.sum())
-        kept = slots[keep]
-        return self._select(
-            batch, keep, self.frames.gather(kept[:, :k]), self.frames.gather(kept[:, k:])
-        )
+            return self._select(batch, None, None, None)
+        # both stacks at once: one lookup, one gather into (2, n, k, H, W)
+        slots = self.frames.slots(source, np.stack((batch.stack, batch.next_stack)))
+        held = (slots >= 0).all(axis=(0, 2))
+        kept = int(held.sum())
+        st.missing_frame_transitions += n - kept
+        st.transitions += kept
+        keep = None if kept == n else held
+        images = self.frames.gather(slots if keep is None else slots[:, keep])
+        return self._select(batch, keep, images[0], images[1])
 
     @staticmethod
     def _select(
         batch: ExperienceBatch,
-        keep: np.ndarray,
+        keep: np.ndarray | None,
         image: np.ndarray | None,
         next_image: np.ndarray | None,
     ) -> Transitions:
-        if batch.frame_stack and image is None:  # nothing kept: empty stacks of the right shape
+        """The kept rows (``keep`` None: all of them, the batch's own arrays, not copied)."""
+        if batch.frame_stack and image is None:  # no frames: empty stacks of the right shape
             h, w = batch.frames.shape[1:] if len(batch.frames) else (0, 0)
             image = next_image = np.zeros((0, batch.frame_stack, h, w), dtype=np.uint8)
+        columns = {name: getattr(batch, name) for name in _COLUMNS}
+        event = batch.event
+        if keep is not None:
+            columns = {name: arr[keep] for name, arr in columns.items()}
+            event = tuple(e for e, kept in zip(event, keep.tolist(), strict=True) if kept)
         return Transitions(
-            sim=batch.sim,
-            image=image,
-            sensors=batch.sensors[keep],
-            action=batch.action[keep],
-            actor=batch.actor[keep],
-            rewards=batch.rewards[keep],
-            meta_reward=batch.meta_reward[keep],
-            next_image=next_image,
-            next_sensors=batch.next_sensors[keep],
-            terminated=batch.terminated[keep],
-            truncated=batch.truncated[keep],
-            event=tuple(e for e, kept in zip(batch.event, keep.tolist(), strict=True) if kept),
-            episode=batch.episode[keep],
-            step=batch.step[keep],
-            weights_version=batch.weights_version[keep],
+            sim=batch.sim, image=image, next_image=next_image, event=event, **columns
         )
+
+
+_COLUMNS = ("sensors", "action", "actor", "rewards", "meta_reward", "next_sensors",
+            "terminated", "truncated", "episode", "step", "weights_version")  # fmt: skip

@@ -12,6 +12,7 @@ import random
 import msgpack
 import pytest
 from make_golden import golden_messages
+from wire_testing import mutations
 
 from protocol import codec
 from protocol.errors import ProtocolError
@@ -24,22 +25,6 @@ N = 1500  # per source and type: 3 sources x 6 types x 1500 = 27 000 inputs
 def decode_or_protocol_error(cls, data):
     with contextlib.suppress(ProtocolError):  # anything else propagates and fails the test
         codec.decode(cls, data)
-
-
-def mutations(rng, good):
-    data = bytearray(good)
-    for _ in range(rng.randint(1, 6)):
-        op = rng.randrange(4)
-        i = rng.randrange(len(data)) if data else 0
-        if op == 0 and data:
-            data[i] ^= 1 << rng.randrange(8)
-        elif op == 1 and data:
-            data[i] = rng.randrange(256)
-        elif op == 2:
-            del data[i : i + rng.randint(1, 64)]
-        else:
-            data[i:i] = rng.randbytes(rng.randint(1, 16))
-    return bytes(data)
 
 
 def random_value(rng, depth=0):

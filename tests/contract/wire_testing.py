@@ -43,6 +43,23 @@ def assert_same_message(got: Message, want: Message) -> None:
             assert type(a) is type(b) or {type(a), type(b)} <= {int, float}, where
 
 
+def mutations(rng, good: bytes) -> bytes:
+    """``good`` with 1 to 6 random edits: bits flipped, bytes replaced, cut or inserted."""
+    data = bytearray(good)
+    for _ in range(rng.randint(1, 6)):
+        op = rng.randrange(4)
+        i = rng.randrange(len(data)) if data else 0
+        if op == 0 and data:
+            data[i] ^= 1 << rng.randrange(8)
+        elif op == 1 and data:
+            data[i] = rng.randrange(256)
+        elif op == 2:
+            del data[i : i + rng.randint(1, 64)]
+        else:
+            data[i:i] = rng.randbytes(rng.randint(1, 16))
+    return bytes(data)
+
+
 # ---------------------------------------------------------------- strategies
 
 finite_f32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
