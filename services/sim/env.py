@@ -280,7 +280,7 @@ class P3ATEnv(gym.Env):
 
 
 class BasicTasksEnv(P3ATEnv):
-    """§3.6/§3.7/§4.5: an obstacle-free 6 x 6 m walled space and a set of basic tasks.
+    """§3.6/§3.7/§4.5: an obstacle-free 12 x 12 m walled space and a set of basic tasks.
 
     The scalar reward is the selected task's (``config.task``, default the first);
     ``info["rewards"]`` scores the step on every task of the set; a crash or tip puts

@@ -198,3 +198,47 @@ def run_episode(env, controller: ScriptedController, *, seed: int | None = None,
         poses.append((truth.pose.x_m, truth.pose.y_m, truth.pose.yaw_rad))
         if terminated or truncated:
             return info, truth.steps, poses
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m services.sim.scripted [--episodes N]``: the controller's success rate and
+    steps per scenario from seeds 0..N-1 (the reference figures of services/sim/README.md)."""
+    import argparse
+
+    from rich.console import Console
+    from rich.progress import track
+    from rich.table import Table
+
+    from services.sim.registry import make_env
+
+    parser = argparse.ArgumentParser(
+        prog="python -m services.sim.scripted", description=main.__doc__
+    )
+    parser.add_argument("--episodes", type=int, default=200, help="random starts per scenario")
+    parser.add_argument(
+        "scenarios", nargs="*", default=["ApproachObject", "ApproachTarget", "DoorwayEscape"]
+    )
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error("--episodes must be at least 1")
+    table = Table(title=f"scripted controller, seeds 0-{args.episodes - 1}")
+    for column in ("scenario", "successes", "mean steps", "min-max"):
+        table.add_column(column, justify="right")
+    for name in args.scenarios:
+        env = make_env(name, image=False)
+        controller = ScriptedController(name)
+        steps, wins = [], 0
+        try:
+            for seed in track(range(args.episodes), description=name, transient=True):
+                info, n, _ = run_episode(env, controller, seed=seed)
+                wins += info["event"] == "success"
+                steps.append(n)
+        finally:
+            env.close()
+        table.add_row(name, f"{wins}/{args.episodes}", f"{np.mean(steps):.1f}",
+                      f"{min(steps)}-{max(steps)}")  # fmt: skip
+    Console().print(table)
+
+
+if __name__ == "__main__":
+    main()

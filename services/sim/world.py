@@ -30,7 +30,12 @@ DECOY_SIZE_M = 0.3  # side of the square decoy box
 DOOR_WIDTH_M = 1.0  # clear opening; the robot is 0.50 m wide
 DOOR_SIDE_LENGTH_M = 0.1  # the dark wall ends that frame each opening
 
-BASIC_HALF_SIZE_M = 3.0  # 6 x 6 m: obstacle-free space for the basic tasks (§3.5)
+BASIC_HALF_SIZE_M = 6.0
+"""12 x 12 m: the obstacle-free space of the basic tasks (§3.5, §4.4). The thesis gives no
+size; its Fig 3.4 does: one reading has 2.64 m to the left wall and 8.93 m to the right
+(~12 m across with the robot), and front/back readings reach 7.5 m. In a 6 m arena a
+straight actor at full speed (0.55 m per step) reaches a wall in ~5 steps, which caps its
+average reward per action at (5 - 0.5) / 6 = 0.75 however well it has learned."""
 COMPOUND_HALF_SIZE_M = 2.0  # 4 x 4 m: compound tasks take ~10-25 steps (§5.6)
 
 # Grey levels 0..1; under the camera's lighting a face shows 80-100 % of its level.
@@ -174,7 +179,7 @@ def decoy(x_m: float, y_m: float) -> Piece:
 
 
 def basic_layout() -> Layout:
-    """§3.5/§4.4: an obstacle-free walled space, 6 x 6 m."""
+    """§3.5/§4.4: an obstacle-free walled space, 12 x 12 m."""
     pieces, _ = walls(BASIC_HALF_SIZE_M)
     return Layout("basic", BASIC_HALF_SIZE_M, tuple(pieces))
 

@@ -1,22 +1,20 @@
 """multi-DDPG learns the three basic tasks of §3.6 at once (image-free Basic3 env).
 
-Within the budget the two turning actors reach >= 0.8 average reward per action on their
-own task and the straight actor >= 0.7. Why not 0.8 for "straight": it learns to drive
-straight at full speed ([5, 5]) until the wall — 5 rewarded steps and the −0.5 crash,
-0.75 per action in this ~7 m arena — and not to slow down (at 2 units it would score
-0.89). The thesis's eq 4.2 bootstraps every head with one target actor chosen in turn,
-so 2/3 of the straight head's targets continue with a turning actor: its Q is mostly the
-immediate reward, which favours full speed (exploration noise clipped at +5 leaves the
-wheels exactly equal more often). See agents/README.md ("Learning tests").
+Within the budget every actor reaches >= 0.8 average reward per action on its own task.
+The straight actor learns to drive straight at full speed ([5, 5], 0.55 m per step) until
+the wall; it does not learn to slow down (eq 4.2 bootstraps every head with one target
+actor chosen in turn, so 2/3 of the straight head's targets continue with a turning
+actor: its Q is mostly the immediate reward). How far it gets before the crash is the
+arena's size: 0.75 per action in a 6 m arena, 0.87 in the 12 m one read off the thesis's
+Fig 3.4 (services/sim/world.py). See agents/README.md ("Learning tests").
 
 Table 4-1's hyper-parameters (critic lr 1e-3, γ 0.9, actors lr 1e-4, l2 0.01, M 64,
 OU σ 0.12, φ 0.001, S_max 100, crash punishment −0.5) on the image-free variant
 (sensors only: four ranges and two wheel speeds), one update per environment step after
 500 steps, actors taking turns one episode each, every step scored by all three tasks.
 OU σ 0.12 is read in normalised units here (``noise_units="normalized"``, 0.6 thesis
-units): all of seeds 0-4 then pass at the first test (~1 000 steps); with the default
-thesis-unit σ the straight actor finds its task later and less reliably (seeds 0-2:
-6 000, 1 000, not within 9 000 steps).
+units): seeds 0-4 then all pass at the first test (~1 000 steps, [0.87, 1, 1]); with
+the default thesis-unit σ seeds 0-2 pass at 1 003, 1 005 and 3 028 steps.
 Tests: each actor drives two 40-step episodes without noise from fixed random poses.
 """
 
@@ -33,7 +31,7 @@ from agents.multi_ddpg.config import MultiDDPGConfig
 from agents.multi_ddpg.learning import MultiDDPGLearner
 
 BUDGET_STEPS = 4000
-THRESHOLDS = np.array([0.7, 0.8, 0.8])  # straight, left, right
+THRESHOLDS = np.array([0.8, 0.8, 0.8])  # straight, left, right
 SPEC = ObsSpec(frame_stack=3, image=False)
 
 

@@ -19,7 +19,7 @@ from services.sim.units import thesis_to_env
 
 @pytest.fixture(scope="module")
 def basic12_env() -> Iterator:
-    """Image-free Basic12 env (6 x 6 m obstacle-free arena)."""
+    """Image-free Basic12 env (12 x 12 m obstacle-free arena)."""
     env = make_env("Basic12", image=False)
     yield env
     env.close()

@@ -15,7 +15,7 @@ from services.sim.scenarios import (
     approached,
     escaped,
 )
-from services.sim.scripted import ScriptedController, run_episode
+from services.sim.scripted import ScriptedController, main, run_episode
 from services.sim.world import (
     START_CLEARANCE_M,
     approach_object_layout,
@@ -129,3 +129,14 @@ def test_approach_means_near_and_facing_the_target():
 def test_compound_reward_vector_is_over_the_four_hddpg_skills(envs):
     for env in envs.values():
         assert env.unwrapped.task_names == ("forward", "backward", "left", "right")
+
+
+def test_the_scripted_reference_command_prints_its_success_table(capsys):
+    main(["--episodes", "3", "ApproachObject"])
+    out = capsys.readouterr().out
+    assert "ApproachObject" in out and "3/3" in out
+
+
+def test_the_scripted_reference_command_refuses_a_bad_episode_count():
+    with pytest.raises(SystemExit):
+        main(["--episodes", "0"])

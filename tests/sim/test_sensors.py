@@ -71,9 +71,9 @@ def basic_env():
 @pytest.mark.parametrize(
     ("pose", "expected"),
     [
-        ((0.5, -1.0, 0.0), [4.0, 2.0, 2.5, 3.5]),  # [left (+y), right, front (+x), back]
-        ((0.5, -1.0, math.pi / 2), [3.5, 2.5, 4.0, 2.0]),
-        ((-2.0, 2.5, math.pi), [5.5, 0.5, 1.0, 5.0]),  # facing west: left is south
+        ((0.5, -1.0, 0.0), [7.0, 5.0, 5.5, 6.5]),  # [left (+y), right, front (+x), back]
+        ((0.5, -1.0, math.pi / 2), [6.5, 5.5, 7.0, 5.0]),
+        ((-2.0, 2.5, math.pi), [8.5, 3.5, 4.0, 8.0]),  # facing west: left is south
     ],
 )
 def test_ranges_are_left_right_front_back_metres_to_the_walls(basic_env, pose, expected):

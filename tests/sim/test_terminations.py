@@ -28,7 +28,7 @@ def approach():
 
 
 def test_driving_into_a_wall_crashes_with_the_punishment_in_every_reward(basic3, drive):
-    basic3.reset(options={"pose": (2.0, 0.0, 0.0)})  # 0.75 m from the east wall, facing it
+    basic3.reset(options={"pose": (BASIC_HALF_SIZE_M - 1.0, 0.0, 0.0)})  # 0.75 m from the east wall
     infos = drive(basic3, (1.18, 1.18), 20)
     last = infos[-1]
     assert last["event"] == "crash"
@@ -42,7 +42,7 @@ def test_driving_into_a_wall_crashes_with_the_punishment_in_every_reward(basic3,
 
 def test_contact_is_checked_every_substep_so_a_fast_robot_stops_at_the_wall(basic3, drive):
     # full speed: 1.1 m/s, 0.55 m per step; it must not be found deep inside the wall
-    basic3.reset(options={"pose": (1.4, 0.0, 0.0)})
+    basic3.reset(options={"pose": (BASIC_HALF_SIZE_M - 1.6, 0.0, 0.0)})
     last = drive(basic3, (5.0, 5.0), 20)[-1]
     assert last["event"] == "crash"
     front_m = basic3.unwrapped.ground_truth().pose.x_m + BODY_LENGTH_M / 2
@@ -136,7 +136,7 @@ def test_the_step_limit_truncates_with_time_limit(drive):
 
 
 def test_stepping_a_finished_episode_needs_a_reset(basic3, drive):
-    basic3.reset(options={"pose": (2.0, 0.0, 0.0)})
+    basic3.reset(options={"pose": (BASIC_HALF_SIZE_M - 1.0, 0.0, 0.0)})
     assert drive(basic3, (5.0, 5.0), 20)[-1]["event"] == "crash"
     with pytest.raises(gym.error.ResetNeeded):
         basic3.step(np.zeros(2, dtype=np.float32))
