@@ -25,6 +25,7 @@ import zenoh
 from hddpg.errors import HddpgError
 from protocol.keys import Keys
 from protocol.session import (
+    LOCAL_ROUTER,
     SessionConfig,
     add_session_arguments,
     open_session,
@@ -32,8 +33,6 @@ from protocol.session import (
 )
 
 SERVICES = ("router", "learner", "evaluator", "sim")
-DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
-"""services.runtime.DEFAULT_ROUTER, spelled out: importing services would load torch."""
 
 
 def alive_instances(
@@ -64,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     cfg = session_config_from_args(args, SessionConfig(mode="client"))
     if not cfg.connect and not cfg.config_file:
-        cfg = replace(cfg, connect=(DEFAULT_ROUTER,))
+        cfg = replace(cfg, connect=(LOCAL_ROUTER,))
     try:
         session = open_session(cfg)
     except HddpgError as e:

@@ -2,8 +2,8 @@
 
 A conformance test for anyone who writes their own simulator (or dashboard)::
 
-    hddpg protocol check --run exp1 --duration 20 --expect experience \\
-        --zenoh-mode client --zenoh-connect tcp/127.0.0.1:7447
+    hddpg protocol check --run exp1 --duration 20 --expect experience
+        # a client of tcp/127.0.0.1:7447 unless --zenoh-* says otherwise
 
 For N seconds it decodes every sample under ``hddpg/v1/<run>/**`` and checks, beyond
 the schema: that a key names a known stream and the encoding is that stream's; that a
@@ -36,7 +36,12 @@ from protocol.messages import (
     Metrics,
     Weights,
 )
-from protocol.session import add_session_arguments, open_session, session_config_from_args
+from protocol.session import (
+    add_session_arguments,
+    open_session,
+    or_local_router,
+    session_config_from_args,
+)
 from protocol.streams import STREAMS
 from protocol.tap import Tap, TapItem
 
@@ -254,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     keys = Keys(args.run)
     checker = Checker(keys, max_errors=args.max_errors)
-    session = open_session(session_config_from_args(args))
+    session = open_session(or_local_router(session_config_from_args(args)))
     console = Console()
     try:
         with Tap(session, keys.everything, alive_expr=keys.all_alive) as tap:

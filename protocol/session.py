@@ -239,6 +239,17 @@ def session_config_from_args(
 
 # ---------------------------------------------------------------- loopback helpers
 
+LOCAL_ROUTER = "tcp/127.0.0.1:7447"
+"""The endpoint ``hddpg up`` listens on by default; every service and tool is a client of
+it when nothing (arguments, environment, experiment file) says how to connect."""
+
+
+def or_local_router(cfg: SessionConfig) -> SessionConfig:
+    """``cfg``, or a client of ``LOCAL_ROUTER`` when it sets no mode, endpoint or file."""
+    if cfg.mode is None and not cfg.connect and not cfg.config_file:
+        return replace(cfg, mode="client", connect=(LOCAL_ROUTER,))
+    return cfg
+
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:
     """A TCP port free on ``host`` right now (the OS picks it; tests listen on it next)."""

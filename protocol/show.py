@@ -2,7 +2,7 @@
 
 The way a person looks at a running system from outside::
 
-    hddpg protocol show --run exp1 --zenoh-mode client --zenoh-connect tcp/127.0.0.1:7447
+    hddpg protocol show --run exp1            # a client of tcp/127.0.0.1:7447 by default
     hddpg protocol show 'hddpg/v1/exp1/metrics/**' --count 5
 
 Bulk messages are summarised (sequence numbers, counts, versions); JSON messages are
@@ -24,7 +24,12 @@ from protocol.errors import ProtocolError
 from protocol.keys import Keys, parse_key
 from protocol.limits import DEFAULT_LIMITS
 from protocol.messages import ExperienceBatch, Message, Weights
-from protocol.session import add_session_arguments, open_session, session_config_from_args
+from protocol.session import (
+    add_session_arguments,
+    open_session,
+    or_local_router,
+    session_config_from_args,
+)
 from protocol.tap import Tap, TapItem
 
 
@@ -96,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         build_parser().error("give a KEY_EXPR or --run RUN")
     keys = Keys(args.run) if args.run else None
     key_expr = args.key_expr or (keys.everything if keys else "")
-    session = open_session(session_config_from_args(args))
+    session = open_session(or_local_router(session_config_from_args(args)))
     seen = 0
     deadline = time.monotonic() + args.duration if args.duration else None
     try:

@@ -20,7 +20,7 @@ import threading
 import time
 import zlib
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -36,6 +36,7 @@ from protocol.session import (
     SessionConfig,
     add_session_arguments,
     open_session,
+    or_local_router,
     session_config_from_args,
 )
 from protocol.streams import declare_publisher, decode_sample
@@ -43,10 +44,6 @@ from services.config import Experiment, load_experiment
 from services.runs import RunFolder
 
 M = TypeVar("M", bound=Message)
-
-DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
-"""Where a service connects (as a client) when nothing sets its session: the endpoint
-``hddpg up`` and ``hddpg protocol router`` listen on by default."""
 
 
 def add_service_arguments(parser: argparse.ArgumentParser, *, default_instance: str) -> None:
@@ -87,9 +84,7 @@ def service_context(service: str, args: argparse.Namespace) -> ServiceContext:
     instance = validate_name(args.instance, "--instance")
     folder = RunFolder(Path(args.runs_dir or exp.run.dir), run_id)
     setup_logging(service, f"{run_id}/{instance}", level=args.log_level.upper())
-    session = session_config_from_args(args, exp.zenoh)
-    if session.mode is None and not session.connect and not session.config_file:
-        session = replace(session, mode="client", connect=(DEFAULT_ROUTER,))
+    session = or_local_router(session_config_from_args(args, exp.zenoh))
     return ServiceContext(
         service=service,
         instance=instance,

@@ -34,12 +34,12 @@ from typing import Any
 from hddpg.config import load_toml
 from hddpg.errors import ConfigError
 from protocol.keys import Keys, validate_name
-from protocol.session import SessionConfig, open_session
+from protocol.session import LOCAL_ROUTER, SessionConfig, open_session
 from protocol.tap import Tap, TapItem
 from services.config import Experiment, experiment_from_mapping, load_experiment
 from services.runs import RunFolder
 
-DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+DEFAULT_LISTEN = LOCAL_ROUTER
 SERVICES = ("learner", "sim", "evaluator")
 
 

@@ -17,14 +17,12 @@ from typing import Any
 
 from protocol.keys import ROOT, VERSION_CHUNK, Keys
 from protocol.session import (
-    SessionConfig,
     add_session_arguments,
     open_session,
+    or_local_router,
     session_config_from_args,
 )
 from protocol.tap import Tap
-
-DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 
 
 def format_message(key: str, obj: dict[str, Any], *, width: int = 12) -> str:
@@ -75,8 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--evals-only", action="store_true", help="only evaluation results")
     add_session_arguments(parser)
     args = parser.parse_args(argv)
-    base = SessionConfig(mode="client", connect=(DEFAULT_CONNECT,))
-    cfg = session_config_from_args(args, base)
+    cfg = or_local_router(session_config_from_args(args))
     if args.run is not None:
         keys = Keys(args.run)
         metrics, evals = keys.all_metrics, keys.all_eval

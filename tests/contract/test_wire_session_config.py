@@ -178,3 +178,16 @@ def test_router_process_serves_clients_and_reports_a_router_that_cannot_start():
             assert session.info.routers_zid()
         with pytest.raises(SessionError, match="did not start"), router_process(endpoint):
             pass  # the endpoint is taken
+
+
+def test_tools_and_services_are_clients_of_the_local_router_unless_told_otherwise():
+    from protocol.session import LOCAL_ROUTER, SessionConfig, or_local_router
+
+    assert or_local_router(SessionConfig()) == SessionConfig(mode="client", connect=(LOCAL_ROUTER,))
+    told = [
+        SessionConfig(mode="peer"),
+        SessionConfig(connect=("tcp/10.0.0.1:7447",)),
+        SessionConfig(config_file="zenoh.json5"),
+    ]
+    for cfg in told:
+        assert or_local_router(cfg) == cfg
