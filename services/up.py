@@ -123,8 +123,9 @@ class LiveState:
     evals: dict[str, dict[str, Any]] = field(default_factory=dict)
     alive: set[str] = field(default_factory=set)
     changes: list[str] = field(default_factory=list)
-    """Liveliness changes not yet printed (``sim/1 left``), for the plain-line view."""
+    """Liveliness changes and test results not yet printed, for the plain-line view."""
     received: int = 0
+    tests: int = 0
 
     def take(self, item: TapItem) -> None:
         if item.liveliness:
@@ -144,6 +145,9 @@ class LiveState:
             self.metrics[(str(obj.get("service")), str(obj.get("instance")))] = obj
         elif obj.get("schema") == "hddpg.v1.EvalResult":
             self.evals[str(obj.get("kind"))] = obj
+            self.tests += 1
+            self.changes.append(test_line(obj))
+            del self.changes[:-100]
 
     def learner(self) -> dict[str, Any]:
         for (service, _), m in self.metrics.items():
@@ -200,20 +204,21 @@ def render(state: LiveState, header: str) -> Any:
             _fmt(sg.get("weights_version"), ".0f"), _fmt(sc.get("credit_wait_s"), ".1f"),
             "yes" if f"sim/{inst}" in state.alive else "gone",
         )  # fmt: skip
-    lines = []
-    if "basic" in state.evals:
-        e = state.evals["basic"]
-        p = ", ".join(_fmt(x, ".2f") for x in e.get("actor_reward_per_action", []))
-        lines.append(f"basic test @ episode {e.get('global_episode')}: reward per action [{p}]")
-    if "compound" in state.evals:
-        e = state.evals["compound"]
-        lines.append(
+    lines = [test_line(state.evals[kind]) for kind in ("basic", "compound") if kind in state.evals]
+    alive = "alive: " + (", ".join(sorted(state.alive)) or "-")
+    return Group(header, learner, losses, sims, *(lines or ["no test yet"]), alive)
+
+
+def test_line(e: dict[str, Any]) -> str:
+    """One EvalResult as the view shows it."""
+    if e.get("kind") == "compound":
+        return (
             f"compound test @ episode {e.get('global_episode')}: success "
             f"{_fmt(e.get('success_rate'), '.0%')}, reward {_fmt(e.get('reward_mean'), '.2f')}"
             f" ± {_fmt(e.get('reward_std'), '.2f')}, steps {_fmt(e.get('steps_mean'), '.1f')}"
         )
-    alive = "alive: " + (", ".join(sorted(state.alive)) or "-")
-    return Group(header, learner, losses, sims, *(lines or ["no test yet"]), alive)
+    p = ", ".join(_fmt(x, ".2f") for x in e.get("actor_reward_per_action", []))
+    return f"basic test @ episode {e.get('global_episode')}: reward per action [{p}]"
 
 
 def summary_line(state: LiveState, elapsed_s: float) -> str:
@@ -228,7 +233,7 @@ def summary_line(state: LiveState, elapsed_s: float) -> str:
         f"[{elapsed_s:6.1f} s] episodes {_fmt(c.get('episodes'), '.0f')} updates "
         f"{_fmt(c.get('updates'), '.0f')} ({_fmt(g.get('updates_per_s'), '.1f')}/s) env steps "
         f"{steps:.0f} U {_fmt(g.get('achieved_u'), '.3f')} weights v"
-        f"{_fmt(g.get('weights_version'), '.0f')} tests {len(state.evals)}"
+        f"{_fmt(g.get('weights_version'), '.0f')} tests {state.tests}"
     )
 
 

@@ -49,6 +49,11 @@ def test_the_view_is_built_from_received_metrics_and_results():
     assert "1234" in text and "0.980" in text and "700" in text
     assert "success 40%" in text and "sim/1" in text and "meta_critic_loss=-" in text
     assert "episodes 56 updates 1234" in summary_line(state, 3.0)
+    state.take(item(EVAL, "hddpg/v1/r/eval/0"))
+    assert summary_line(state, 4.0).endswith("tests 2")  # results received, not kinds
+    assert [c for c in state.changes if "test" in c] == [
+        "compound test @ episode 50: success 40%, reward 3.50 ± 1.25, steps 22.0"
+    ] * 2
 
 
 def test_the_view_shows_a_simulator_whose_token_went_as_gone():
