@@ -47,7 +47,10 @@ def plot_learning_curves(results: list[dict[str, Any]], out: Path, title: str = 
         names = _task_names(basic[-1])
         for g, name in enumerate(names):
             y = [r["actor_reward_per_action"][g] for r in basic]
-            ax.plot(x, y, marker="o", ms=3, label=name)
+            # actors that learn alike draw the same curve: a marker and dash of their own
+            # keep each visible where the curves coincide
+            ax.plot(x, y, marker=_MARKERS[g % len(_MARKERS)], ms=4, label=name,
+                    linestyle=_DASHES[g % len(_DASHES)], alpha=0.85)  # fmt: skip
         ax.set_ylabel("reward per action")
         ax.set_title("basic skills (each actor on its task, 10 test episodes)")
         ax.grid(alpha=0.3)
@@ -88,6 +91,10 @@ def _task_names(result: dict[str, Any]) -> list[str]:
     suffix = ".reward_per_action"
     names = [k.removesuffix(suffix) for k in result.get("details", {}) if k.endswith(suffix)]
     return names if len(names) == n else [f"actor {g}" for g in range(n)]
+
+
+_MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*")
+_DASHES = ("-", "--", ":", "-.")
 
 
 def _gaps(x: list[float]) -> list[float]:
