@@ -36,18 +36,18 @@ import numpy as np
 from protocol.messages import ExperienceBatch
 
 SCHEMA = ExperienceBatch.SCHEMA
-_DTYPE = {"int64": np.dtype("<i8"), "uint8": np.dtype("u1"), "float32": np.dtype("<f4"),
-          "bool": np.dtype("?")}  # fmt: skip
-# (field, wire dtype name, shape in terms of the dims m, h, w, n, k, s, a, g), in wire order
-_ARRAYS: tuple[tuple[str, str, str], ...] = (
-    ("frame_ids", "int64", "m"), ("frames", "uint8", "mhw"), ("stack", "int64", "nk"),
-    ("next_stack", "int64", "nk"), ("sensors", "float32", "ns"),
-    ("next_sensors", "float32", "ns"), ("action", "float32", "na"), ("actor", "int64", "n"),
-    ("rewards", "float32", "ng"), ("meta_reward", "float32", "n"),
-    ("terminated", "bool", "n"), ("truncated", "bool", "n"), ("episode", "int64", "n"),
-    ("step", "int64", "n"), ("weights_version", "int64", "n"),
-)  # fmt: skip
-FIELDS = tuple(name for name, _, _ in _ARRAYS)
+SHAPES: dict[str, str] = {
+    "frame_ids": "m", "frames": "mhw", "stack": "nk", "next_stack": "nk", "sensors": "ns",
+    "next_sensors": "ns", "action": "na", "actor": "n", "rewards": "ng", "meta_reward": "n",
+    "terminated": "n", "truncated": "n", "episode": "n", "step": "n", "weights_version": "n",
+}  # fmt: skip
+"""Each array's shape in the batch's sizes m, H, W, n, k, S, A, G (PROTOCOL.md)."""
+# (field, wire dtype name, wire dtype, shape letters) in wire order: ExperienceBatch's own
+_ARRAYS: tuple[tuple[str, str, np.dtype, str], ...] = tuple(
+    (name, np.dtype(dtype).name, np.dtype(dtype).newbyteorder("<"), SHAPES[name])
+    for name, dtype in ExperienceBatch.ARRAY_DTYPES.items()
+)
+FIELDS = tuple(name for name, *_ in _ARRAYS)
 _DIMS = "mhwnksag"
 _N_FIELDS = 4 + len(_ARRAYS) + 1  # schema, sim, incarnation, seq, the arrays, event
 
@@ -78,9 +78,8 @@ class Layout:
         size_of = dict(zip(_DIMS, dims, strict=True))
         heads, starts, offsets, shapes, dtypes = [], [], [], [], []
         pos = 0
-        for name, dtype_name, letters in _ARRAYS:
+        for name, dtype_name, dtype, letters in _ARRAYS:
             shape = tuple(size_of[c] for c in letters)
-            dtype = _DTYPE[dtype_name]
             size = math.prod(shape) * dtype.itemsize
             head = msgpack.packb(name) + b"\x83" + msgpack.packb("dtype")
             head += msgpack.packb(dtype_name) + msgpack.packb("shape") + msgpack.packb(shape)

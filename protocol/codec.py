@@ -57,13 +57,8 @@ WIRE_DTYPES: dict[str, np.dtype] = {
 _NAME_OF = {np.dtype(np.float32): "float32", np.dtype(np.int64): "int64",
             np.dtype(np.uint8): "uint8", np.dtype(np.bool_): "bool"}  # fmt: skip
 
-_EXPERIENCE_NDIM = {
-    "frame_ids": 1, "frames": 3, "stack": 2, "next_stack": 2, "sensors": 2,
-    "next_sensors": 2, "action": 2, "actor": 1, "rewards": 2, "meta_reward": 1,
-    "terminated": 1, "truncated": 1, "episode": 1, "step": 1, "weights_version": 1,
-}  # fmt: skip
 _EXPERIENCE_ARRAYS = tuple(
-    (name, _NAME_OF[np.dtype(dtype)], _EXPERIENCE_NDIM[name])
+    (name, _NAME_OF[np.dtype(dtype)], len(canonical.SHAPES[name]))
     for name, dtype in ExperienceBatch.ARRAY_DTYPES.items()
 )
 BULK_TYPES: tuple[type[Message], ...] = (ExperienceBatch, Weights)
@@ -151,10 +146,15 @@ def _unpacker(limits: Limits) -> functools.partial:
     )
 
 
-def _unpack(raw: bytes | bytearray | memoryview, cls: type[Message], limits: Limits) -> dict:
-    name = cls.__name__
+def _check_size(raw: bytes | bytearray | memoryview, name: str, limits: Limits) -> None:
+    """A bulk message over the size limit is refused before any parsing."""
     if len(raw) > limits.max_bulk_bytes:
         raise ProtocolError(name, f"at most {limits.max_bulk_bytes} bytes", f"{len(raw)} bytes")
+
+
+def _unpack(raw: bytes | bytearray | memoryview, cls: type[Message], limits: Limits) -> dict:
+    name = cls.__name__
+    _check_size(raw, name, limits)
     try:
         obj = _unpacker(limits)(raw)
     except (ValueError, msgpack.UnpackException, RecursionError) as e:
@@ -272,10 +272,7 @@ def experience_to_wire(b: ExperienceBatch) -> dict:
 def _decode_experience(raw: bytes | bytearray | memoryview, limits: Limits) -> ExperienceBatch:
     """The canonical form of a recent batch shape is viewed in place (``protocol.canonical``);
     anything else is parsed by msgpack and checked field by field."""
-    if len(raw) > limits.max_bulk_bytes:
-        raise ProtocolError(
-            "ExperienceBatch", f"at most {limits.max_bulk_bytes} bytes", f"{len(raw)} bytes"
-        )
+    _check_size(raw, "ExperienceBatch", limits)
     data = raw if type(raw) is bytes else bytes(raw)  # views must not see later writes
     found = canonical.recognise(data, _unpacker(limits))
     if found is not None:
