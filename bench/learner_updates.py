@@ -34,13 +34,10 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
-import contextlib
 import json
-import platform
 import sys
 import time
 from collections.abc import Callable
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +55,7 @@ from agents.hddpg.config import HDDPGConfig
 from agents.hddpg.learning import HDDPGLearner
 from agents.multi_ddpg.config import MultiDDPGConfig
 from agents.multi_ddpg.learning import MultiDDPGLearner
+from hddpg.machine import describe_machine
 
 RESULTS = Path(__file__).with_name("results") / "learner_updates.json"
 BATCH = 64
@@ -66,15 +64,9 @@ TARGETS = {"ddpg_proposed": 3.0, "hddpg_4": 1.5, "multi_ddpg_12": 1.0}
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown cpu"
-    with contextlib.suppress(OSError, StopIteration), open("/proc/cpuinfo") as f:
-        cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    versions = [f"torch {torch.__version__} ({torch.get_num_threads()} threads)"]
-    for pkg in ("stable-baselines3", "numpy", "pybullet", "eclipse-zenoh"):
-        with contextlib.suppress(metadata.PackageNotFoundError):
-            versions.append(f"{pkg} {metadata.version(pkg)}")
-    return f"{cpu}, {os.cpu_count()} cores, python {platform.python_version()}, " + ", ".join(
-        versions
+    threads = f"torch {torch.__version__} ({torch.get_num_threads()} threads)"
+    return describe_machine(
+        ("stable-baselines3", "numpy", "pybullet", "eclipse-zenoh"), extra=(threads,)
     )
 
 

@@ -23,17 +23,14 @@ absolute numbers noisy; the ratios, measured side by side, are the figures to re
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import multiprocessing as mp
 import os
-import platform
 import statistics
 import tempfile
 import threading
 import time
 from dataclasses import dataclass, replace
-from importlib import metadata
 from pathlib import Path
 
 import msgpack
@@ -41,6 +38,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from hddpg.machine import describe_machine
 from protocol.codec import array_to_wire
 from protocol.keys import Keys
 from protocol.messages import ExperienceBatch, Weights
@@ -55,15 +53,7 @@ K, G, BATCH, FRAME = 4, 4, 32, (64, 64)
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown cpu"
-    with contextlib.suppress(OSError, StopIteration), open("/proc/cpuinfo") as f:
-        cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    pkgs = ("eclipse-zenoh", "msgpack", "numpy", "torch", "pybullet")
-    found = []
-    for pkg in pkgs:
-        with contextlib.suppress(metadata.PackageNotFoundError):
-            found.append(f"{pkg} {metadata.version(pkg)}")
-    return f"{cpu}, {os.cpu_count()} cores, python {platform.python_version()}, {', '.join(found)}"
+    return describe_machine(("eclipse-zenoh", "msgpack", "numpy", "torch", "pybullet"))
 
 
 # ---------------------------------------------------------------- realistic batches

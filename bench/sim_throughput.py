@@ -18,35 +18,21 @@ Writes bench/results/sim_throughput.json.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import os
-import platform
 import statistics
 import time
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
+
+from hddpg.machine import describe_machine
 
 RESULTS = Path(__file__).with_name("results") / "sim_throughput.json"
 SCENARIO = "ApproachTarget"
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown cpu"
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    versions = []
-    for pkg in ("pybullet", "gymnasium", "numpy", "torch", "eclipse-zenoh"):
-        with contextlib.suppress(metadata.PackageNotFoundError):
-            versions.append(f"{pkg} {metadata.version(pkg)}")
-    return f"{cpu}, {os.cpu_count()} cores, python {platform.python_version()}, " + ", ".join(
-        versions
-    )
+    return describe_machine(("pybullet", "gymnasium", "numpy", "torch", "eclipse-zenoh"))
 
 
 def env_block(env, actions: np.ndarray) -> float:

@@ -26,10 +26,8 @@ Writes bench/results/system_throughput.json.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
-import platform
 import signal
 import subprocess
 import sys
@@ -37,7 +35,6 @@ import tempfile
 import threading
 import time
 import uuid
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +43,7 @@ import zenoh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from hddpg.machine import describe_machine
 from protocol.recorder import ExperienceRecorder
 from protocol.router import router_process
 from services.config import Experiment, load_experiment
@@ -57,16 +55,7 @@ CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown cpu"
-    with contextlib.suppress(OSError, StopIteration), open("/proc/cpuinfo") as f:
-        cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    versions = []
-    for pkg in ("torch", "pybullet", "eclipse-zenoh", "numpy"):
-        with contextlib.suppress(metadata.PackageNotFoundError):
-            versions.append(f"{pkg} {metadata.version(pkg)}")
-    return f"{cpu}, {os.cpu_count()} cores, python {platform.python_version()}, " + ", ".join(
-        versions
-    )
+    return describe_machine(("torch", "pybullet", "eclipse-zenoh", "numpy"))
 
 
 def cpu_seconds(pid: int) -> float:

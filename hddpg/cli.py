@@ -29,6 +29,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "services.sim.show",
         "write top-down trajectory and camera pictures of a scenario",
     ),
+    "eval": (
+        "services.evaluator.heldout",
+        "held-out test of a run's saved policy: success with a Wilson 95 % interval",
+    ),
     "params": ("agents.params", "print the parameter-count table against the thesis's figures"),
     "up": ("services.up", "run an experiment: router, learner, simulators, evaluator, live view"),
     "watch": ("services.watch", "print a run's metrics and evaluation results as they arrive"),

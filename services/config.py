@@ -21,7 +21,8 @@ matches) by asking the environment itself, so a bad file fails before any proces
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+import tomllib
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -85,6 +86,8 @@ class LearnerSettings:
         ``[sim].batch_size``), at most every ``min_status_gap_s``.
     checkpoint_every_s: T; also on shutdown. checkpoint_replay: also save replay (npz).
     keep_checkpoints: complete checkpoints kept in the run folder (oldest deleted).
+    health_every_s: network health measured on the probe set (published as ``health.*``
+        gauges, appended to the run's ``health.jsonl``) at most this often; 0: never.
     torch_threads: intra-op threads of the learner's torch (None: all cores but one).
     device: torch device (None: cuda if available, else cpu).
     queue_size: ExperienceBatch messages buffered between Zenoh and the learner thread.
@@ -100,6 +103,7 @@ class LearnerSettings:
     status_credit_step: int | None = None
     min_status_gap_s: float = 0.01
     metrics_period_s: float = 1.0
+    health_every_s: float = 10.0
     checkpoint_every_s: float = 300.0
     checkpoint_replay: bool = False
     keep_checkpoints: int = 2
@@ -112,6 +116,8 @@ class LearnerSettings:
         _positive(self, "learner", "publish_every_updates", "status_period_s", "metrics_period_s")
         _positive(self, "learner", "checkpoint_every_s", "keep_checkpoints", "torch_threads")
         _positive(self, "learner", "queue_size", "frames_per_transition", "status_credit_step")
+        if self.health_every_s < 0:
+            raise ConfigError(f"learner.health_every_s: expected >= 0, got {self.health_every_s}")
         if self.credit_slack < 0 or self.min_status_gap_s < 0:
             raise ConfigError("learner.credit_slack, learner.min_status_gap_s: expected >= 0")
 
@@ -130,6 +136,7 @@ class SimSettings:
     batch_size: int = 16
     weights_timeout_s: float = 120.0
     metrics_period_s: float = 1.0
+    health_every_s: float = 10.0
     torch_threads: int = 1
 
     def __post_init__(self) -> None:
@@ -161,6 +168,7 @@ class EvaluatorSettings:
     plots: bool = True
     weights_timeout_s: float = 120.0
     metrics_period_s: float = 1.0
+    health_every_s: float = 10.0
     torch_threads: int = 1
 
     def __post_init__(self) -> None:
@@ -334,11 +342,32 @@ def experiment_from_mapping(
     return exp
 
 
-def load_experiment(path: str | Path, *, resolve_env: bool = True) -> Experiment:
-    """Read, parse and check an experiment file (``ConfigError`` with one line if bad)."""
+def load_experiment(
+    path: str | Path, *, resolve_env: bool = True, overrides: Sequence[str] = ()
+) -> Experiment:
+    """Read, parse and check an experiment file (``ConfigError`` with one line if bad),
+    then apply ``overrides`` (``table.key=value``, the value in TOML syntax)."""
     path = Path(path)
-    data = load_toml(path)
-    return experiment_from_mapping(data, source=path.read_text(), resolve_env=resolve_env)
+    data = apply_overrides(load_toml(path), overrides)
+    source = path.read_text()
+    if overrides:
+        source += "\n# overrides: " + " ".join(overrides) + "\n"
+    return experiment_from_mapping(data, source=source, resolve_env=resolve_env)
+
+
+def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """``["agent.meta_l2=0", 'agent.l2_style="decoupled"']`` set into the parsed TOML."""
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        table, dot, name = key.strip().partition(".")
+        if not sep or not dot or not name:
+            raise ConfigError(f"override {item!r}: expected table.key=value")
+        try:
+            parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            parsed = value.strip()  # a bare word: a string
+        data.setdefault(table, {})[name] = parsed
+    return data
 
 
 def read_env_spec(env: EnvSettings) -> EnvSpec:

@@ -52,6 +52,14 @@ class RunFolder:
         return self.path / "eval.jsonl"
 
     @property
+    def policies(self) -> Path:
+        return self.path / "policies"
+
+    @property
+    def health_log(self) -> Path:
+        return self.path / "health.jsonl"
+
+    @property
     def checkpoints(self) -> Path:
         return self.path / "checkpoints"
 

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agents.common import health_report as health
 from hddpg.config import load_toml
 from hddpg.errors import ConfigError
 from protocol.keys import Keys, validate_name
@@ -206,7 +207,18 @@ def render(state: LiveState, header: str) -> Any:
         )  # fmt: skip
     lines = [test_line(state.evals[kind]) for kind in ("basic", "compound") if kind in state.evals]
     alive = "alive: " + (", ".join(sorted(state.alive)) or "-")
-    return Group(header, learner, losses, sims, *(lines or ["no test yet"]), alive)
+    return Group(
+        header, learner, losses, *health_lines(g), sims, *(lines or ["no test yet"]), alive
+    )
+
+
+def health_lines(gauges: dict[str, Any]) -> list[str]:
+    """The learner's network health (``health.*`` gauges): one line, plus a warning line."""
+    line = health.summary(gauges, "health.")
+    if line is None:
+        return []
+    warnings = health.prefixed_warnings(gauges, "health.")
+    return [f"health {line}", *([f"WARNING: {'; '.join(warnings)}"] if warnings else [])]
 
 
 def test_line(e: dict[str, Any]) -> str:

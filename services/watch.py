@@ -15,6 +15,7 @@ import json
 import time
 from typing import Any
 
+from agents.common import health_report as health
 from protocol.keys import ROOT, VERSION_CHUNK, Keys
 from protocol.session import (
     add_session_arguments,
@@ -32,8 +33,16 @@ def format_message(key: str, obj: dict[str, Any], *, width: int = 12) -> str:
     if schema.endswith(".Metrics"):
         parts = [f"{run} {obj.get('service')}/{obj.get('instance')}"]
         values = {**obj.get("counters", {}), **obj.get("gauges", {})}
-        shown = [(k, v) for k, v in values.items() if not k.startswith(("rejected", "events."))]
+        hidden = ("rejected", "events.", "health.")
+        shown = [(k, v) for k, v in values.items() if not k.startswith(hidden)]
         parts += [f"{k}={_short(v)}" for k, v in shown[: width * 2]]
+        gauges = obj.get("gauges", {})
+        line = health.summary(gauges, "health.")
+        if line is not None:
+            parts.append(f"\n  health {line}")
+            warnings = health.prefixed_warnings(gauges, "health.")
+            if warnings:
+                parts.append(f"\n  WARNING: {'; '.join(warnings)}")
         return "  ".join(parts)
     if schema.endswith(".EvalResult"):
         head = f"{run} eval/{obj.get('evaluator')} {obj.get('kind')} @ episode "

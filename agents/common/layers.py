@@ -27,14 +27,17 @@ from agents.common.spec import IMAGE_SIZE
 Pooling = Literal["avg", "max"]
 
 
-def image_to_float(image: torch.Tensor) -> torch.Tensor:
-    """uint8 ``(B, k, H, W)`` → float32 in [0, 1], channels_last: the one place images are scaled.
+def image_to_float(image: torch.Tensor, offset: float = 0.0) -> torch.Tensor:
+    """uint8 ``(B, k, H, W)`` → float32 in [0, 1] minus ``offset``, channels_last: the one
+    place images are scaled. ``offset`` 0.5 centres the pixels in [−0.5, 0.5].
 
     Reordering the (4x smaller) uint8 array to NHWC first and converting it contiguously
     is the fastest of the orders we measured on CPU (a strided uint8 → float32
     channels_last copy is ~3x slower).
     """
     nhwc = image.permute(0, 2, 3, 1).contiguous().float().mul_(1.0 / 255.0)
+    if offset:
+        nhwc.sub_(offset)
     return nhwc.permute(0, 3, 1, 2)
 
 

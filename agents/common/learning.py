@@ -67,6 +67,10 @@ class LearnerBase:
     def update(self, batch: Batch) -> dict[str, float]:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def health(self, probe: Batch) -> dict[str, float]:
+        """Network health on fixed probe states (``agents/common/health.py``); {} if none."""
+        return {}
+
     def export_weights(self) -> dict[str, np.ndarray]:
         """The acting weights as named float32 arrays: what ``Policy.load_weights`` takes."""
         return export_weights(self.networks.acting)

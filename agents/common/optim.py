@@ -9,10 +9,13 @@ optimiser does not own, and no ``detach()`` is needed to enforce ownership.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Literal
 
 import torch
 from torch import nn
+
+L2Style = Literal["gradient", "decoupled"]
 
 
 def l2_penalty(params: Sequence[torch.Tensor], coef: float) -> torch.Tensor | float:
@@ -32,8 +35,24 @@ def l2_penalty(params: Sequence[torch.Tensor], coef: float) -> torch.Tensor | fl
 
 class Owner:
     """One optimiser (Adam unless ``optimizer`` builds another), the parameters it owns and
-    its L2 coefficient ``l2`` (the gradient of ``l2_penalty(params, l2)`` is added to the
-    loss's gradient: coef·W on every owned weight matrix/kernel, nothing on biases).
+    its L2 coefficient ``l2`` on every owned weight matrix/kernel (nothing on biases).
+
+    ``l2_style`` says how the L2 term enters:
+
+    - ``"gradient"`` (TensorFlow's ``l2_regularizer`` in the loss, the thesis's reading):
+      coef·W is added to the loss's gradient before Adam. Adam divides by the gradient's
+      running RMS, so where coef·W outweighs the TD gradient every weight moves towards
+      zero by about one learning rate per step, whatever its size — at the meta critic's
+      lr 0.0025 a 1 030-input layer initialised at |W| ≈ 0.03 is gone in ~15 updates
+      (docs/REPRODUCTION.md).
+    - ``"decoupled"`` (Loshchilov & Hutter's AdamW): W ← W·(1 − lr·coef) beside the Adam
+      step on the TD gradient alone — the same coefficient as a shrink proportional to W.
+
+    ``lrs`` overrides the learning rate of named parameters (an Adam parameter group each):
+    h-DDPG's shared conv can learn slower than the meta critic's FC layers.
+
+    With ``measure`` set, the next ``step`` records ``norms``: the owned weights' norm,
+    the TD gradient's and the L2 term's (coef·W), total and per layer.
 
     ``grouped`` names the parameters whose leading dimension is the actor index g; a
     per-actor learning-rate ``scale`` (shape (G,)) multiplies their step slice by slice.
@@ -51,25 +70,46 @@ class Owner:
         grouped: Sequence[str] = (),
         optimizer: Callable[[list[nn.Parameter]], torch.optim.Optimizer] | None = None,
         l2: float = 0.0,
+        l2_style: L2Style = "gradient",
+        lrs: Mapping[str, float] | None = None,
     ) -> None:
         if not named_params:
             raise ValueError(f"optimiser {name!r} owns no parameters")
+        if l2_style not in ("gradient", "decoupled"):
+            raise ValueError(f"optimiser {name!r}: l2_style must be gradient or decoupled")
         self.name = name
         self.names = [n for n, _ in named_params]
         self.params = [p for _, p in named_params]
         self.grouped = [n in set(grouped) for n in self.names]
-        self.l2 = float(l2)
+        self.l2, self.l2_style = float(l2), l2_style
         self.weights = [i for i, p in enumerate(self.params) if p.dim() >= 2]
+        self.lrs = [float((lrs or {}).get(n, lr)) for n in self.names]
+        self.measure = False
+        self.norms: dict[str, float] = {}
         if optimizer is None:
             # fused: one kernel for all owned tensors, 3x faster than the per-tensor loop on CPU
-            self.optimizer = torch.optim.Adam(self.params, lr=lr, fused=True)
+            groups = [
+                {
+                    "params": [p for p, r in zip(self.params, self.lrs, strict=True) if r == rate],
+                    "lr": rate,
+                }
+                for rate in dict.fromkeys(self.lrs)
+            ]
+            self.optimizer = torch.optim.Adam(groups, lr=lr, fused=True)
         else:
             self.optimizer = optimizer(self.params)
 
     def step(self, loss: torch.Tensor, scale: torch.Tensor | None = None) -> None:
         """Differentiate ``loss`` (+ the L2 term) w.r.t. the owned parameters only, then step."""
         grads = list(torch.autograd.grad(loss, self.params))
-        if self.l2:
+        if self.measure:
+            self.norms = self._norms(grads)
+            self.measure = False
+        if self.l2 and self.l2_style == "decoupled":
+            with torch.no_grad():
+                for i in self.weights:
+                    self.params[i].mul_(1.0 - self.lrs[i] * self.l2)
+        elif self.l2:
             with torch.no_grad():  # out of place: autograd may hand back views
                 decayed = torch._foreach_add(
                     [grads[i] for i in self.weights],
@@ -90,6 +130,23 @@ class Owner:
             for p, b, grouped in zip(self.params, before, self.grouped, strict=True):
                 s = scale.view(-1, *([1] * (p.dim() - 1))) if grouped else mean_scale
                 p.copy_(b + s * (p - b))
+
+    @torch.no_grad()
+    def _norms(self, grads: Sequence[torch.Tensor]) -> dict[str, float]:
+        """‖W‖, ‖∇ TD‖ and ‖coef·W‖ over the owned weights, and each layer's L2/TD ratio."""
+        w = [self.params[i] for i in self.weights]
+        g = [grads[i] for i in self.weights]
+        w_norm = torch.stack(torch._foreach_norm(w)).tolist()
+        g_norm = torch.stack(torch._foreach_norm(g)).tolist()
+        out = {
+            "weight_norm": sum(x * x for x in w_norm) ** 0.5,
+            "grad_td_norm": sum(x * x for x in g_norm) ** 0.5,
+            "grad_l2_norm": self.l2 * sum(x * x for x in w_norm) ** 0.5,
+        }
+        for i, wn, gn in zip(self.weights, w_norm, g_norm, strict=True):
+            layer = self.names[i].removesuffix(".weight")
+            out[f"l2_over_td.{layer}"] = self.l2 * wn / max(gn, 1e-12)
+        return out
 
     def state_dict(self) -> dict:
         return self.optimizer.state_dict()

@@ -16,6 +16,20 @@ class HDDPGConfig:
 
     The reward values of Table 5-1 (r_b = 1, meta reward 10) belong to the environment,
     which writes them into ``rewards`` and ``meta_reward``; they are not learner settings.
+
+    Departures from Table 5-1, each shown by a same-seed A/B (docs/REPRODUCTION.md; the
+    thesis-literal settings run as ``configs/hddpg_approach_object_table51.toml``):
+
+    - ``l2_style = "decoupled"``: the L2 coefficients 0.01 shrink W ← W·(1 − lr·l2)
+      beside Adam instead of adding l2·W to the gradient Adam normalises ("gradient").
+      With "gradient" the meta critic's FC layer and shared conv die within ~300
+      updates and its Q stops depending on the state.
+    - ``pixel_offset = 0.5``: pixels in [−0.5, 0.5], not [0, 1]. With non-negative
+      inputs every weight of a conv1 channel gets a gradient of the same sign, and
+      Adam at the meta lr 0.0025 pushes whole channels dead within ~10 updates.
+    - ``epsilon_anneal_steps = 20 000`` (our schedule; the thesis gives only 1 → 0.1):
+      40 % of a 5 000-episode run's ~50 000 steps, where 100 000 assumed 50-step
+      episodes and left ε at ~0.55 when the run ended.
     """
 
     n_actors: int = 4
@@ -38,6 +52,10 @@ class HDDPGConfig:
     meta_l2: float = 0.01
     basic_l2: float = 0.01
     actor_l2: float = 0.0
+    l2_style: Literal["gradient", "decoupled"] = "decoupled"
+    shared_conv_lr: float | None = None
+    meta_loss: Literal["mse", "huber"] = "mse"
+    pixel_offset: float = 0.5
     tau: float = 0.001
     batch_size: int = 64
     balanced: bool = True
@@ -49,7 +67,7 @@ class HDDPGConfig:
     noise_units: Literal["thesis", "normalized"] = "thesis"
     epsilon_start: float = 1.0
     epsilon_end: float = 0.1
-    epsilon_anneal_steps: int = 100_000
+    epsilon_anneal_steps: int = 20_000
     action_dim: int = 2
     action_max: float = THESIS_ACTION_MAX
     sensor_scale: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 5.0, 5.0)
@@ -65,6 +83,21 @@ class HDDPGConfig:
         checks.positive(self, "n_actors", "meta_lr", "basic_lr", "actor_lr", "actor_lr_min")
         checks.positive(self, "tau", "max_episodes", "max_episode_steps", "basic_mlpconv_kernel")
         checks.non_negative(self, "meta_l2", "basic_l2", "actor_l2", "mlpconv_perceptrons")
+        checks.require(
+            self.l2_style in ("gradient", "decoupled"),
+            "HDDPGConfig.l2_style",
+            "'gradient' or 'decoupled'",
+            self.l2_style,
+        )
+        checks.require(
+            self.meta_loss in ("mse", "huber"),
+            "HDDPGConfig.meta_loss",
+            "'mse' or 'huber'",
+            self.meta_loss,
+        )
+        if self.shared_conv_lr is not None:
+            checks.positive(self, "shared_conv_lr")
+        checks.unit_interval(self, "pixel_offset")
         checks.non_negative(self, "ou_sigma_init", "ou_sigma_min", "epsilon_anneal_steps")
         checks.unit_interval(self, "meta_gamma", "basic_gamma", "tau")
         checks.unit_interval(self, "epsilon_start", "epsilon_end")

@@ -4,8 +4,9 @@
   σ_g ← max{σ_min, (1 − p_g)·σ_init}.
 - ε of the meta critic's ε-greedy choice, annealed 1 → 0.1 (Table 5-1). The thesis
   gives no schedule; we anneal linearly in environment steps over
-  ``epsilon_anneal_steps`` (100 000 by default ≈ 40 % of the 5000 × 50 step budget,
-  in the style of DQN's linear schedule) and hold 0.1 afterwards.
+  ``epsilon_anneal_steps`` (20 000 by default ≈ 40 % of the ~50 000 steps a 5000-episode
+  run takes — episodes last ~10 steps, not S_max = 50 — in the style of DQN's linear
+  schedule) and hold 0.1 afterwards.
 - Actor learning rate, "decreased as the performance of the actors improves" (§5.2).
   The thesis gives no schedule; we use the form of eq 5.3:
   μ_g ← max{μ_min, (1 − p_g)·μ_π} with μ_π = 1e-4 and μ_min = 1e-5.

@@ -28,7 +28,9 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
+from agents.common import health
 from agents.common.batch import Batch, BatchError, TensorBatch
 from agents.common.learning import Exploration, LearnerBase, metrics, named
 from agents.common.optim import Owner
@@ -51,12 +53,15 @@ def parameter_owners(net: HDDPGNetworks, config: HDDPGConfig) -> dict[str, Owner
     mlpconv = named(a.basic_mlpconv, "acting.basic_mlpconv") if a.basic_mlpconv else []
     shared = named(a.shared_conv, "acting.shared_conv") if a.shared_conv else []
     actors = named(a.actors, "acting.actors")
+    style = config.l2_style
+    shared_lr = {n: config.shared_conv_lr for n, _ in shared} if config.shared_conv_lr else None
     return {
         "basic_critic": Owner(
             "basic_critic",
             named(net.basic_critic, "basic_critic") + mlpconv,
             config.basic_lr,
             l2=config.basic_l2,
+            l2_style=style,
         ),
         "actors": Owner(
             "actors",
@@ -64,12 +69,15 @@ def parameter_owners(net: HDDPGNetworks, config: HDDPGConfig) -> dict[str, Owner
             config.actor_lr,
             grouped=[n for n, _ in actors],
             l2=config.actor_l2,
+            l2_style=style,
         ),
         "meta_critic": Owner(
             "meta_critic",
             named(a.meta_critic, "acting.meta_critic") + shared,
             config.meta_lr,
             l2=config.meta_l2,
+            l2_style=style,
+            lrs=shared_lr,
         ),
     }
 
@@ -127,9 +135,14 @@ class HDDPGLearner(LearnerBase):
     def meta_critic_loss(
         self, tb: TensorBatch, maps: list[torch.Tensor], y_meta: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """mean (Q_m(s, g_t) − y_m)² (eq 5.1; L2 is the ``Owner``'s), g_t the acting actor."""
+        """mean (Q_m(s, g_t) − y_m)² (eq 5.1; L2 is the ``Owner``'s), g_t the acting actor.
+
+        With ``meta_loss = "huber"`` the square becomes DQN's Huber loss (δ = 1, twice
+        ``smooth_l1`` so it equals the square for |error| ≤ 1)."""
         q_all = self.networks.acting.meta_q(maps, tb.sensors)
         q = q_all.gather(1, tb.actor.unsqueeze(1)).squeeze(1)
+        if self.config.meta_loss == "huber":
+            return 2.0 * F.smooth_l1_loss(q, y_meta), q
         return (q - y_meta).pow(2).mean(), q
 
     # -- one update ---------------------------------------------------------------------
@@ -157,6 +170,42 @@ class HDDPGLearner(LearnerBase):
             q_mean=q_heads.mean(),
             **{f"q_mean_{g}": q_heads[g] for g in range(self.n_actors)},
         )
+
+    # -- health -------------------------------------------------------------------------
+    @torch.no_grad()
+    def health(self, probe: Batch) -> dict[str, float]:
+        """What the networks do on ``probe`` (fixed replay states): every ReLU layer's
+        alive/active fractions, the meta critic's Q spread and greedy choices, the basic
+        critic's Q spread at the recorded actions, and the owners' norms of the latest
+        measured update (``agents/common/health.py``)."""
+        tb = self._tensors(probe, self.n_actors, self.config.action_dim)
+        a, critic = self.networks.acting, self.networks.basic_critic
+        relus: dict[str, torch.nn.Module] = {}
+        if a.shared_conv is not None and a.basic_mlpconv is not None:
+            relus.update({f"conv{i + 1}": m for i, m in enumerate(a.shared_conv.layers)})
+            relus["mlpconv"] = a.basic_mlpconv.conv
+            for i, p in enumerate(a.basic_mlpconv.perceptrons):
+                relus[f"mlpconv_p{i + 1}"] = p
+        for i, layer in enumerate(a.meta_critic.layers[:-1]):
+            relus[f"meta_fc{i + 1}"] = layer
+        with health.ReluProbe(relus) as probe_relus:
+            maps = a.shared_maps(tb.image)
+            q_meta = a.meta_q(maps, tb.sensors)
+            features = a.basic_features(maps, tb.sensors)
+            x = features
+            for i, layer in enumerate(critic.layers):
+                if i == critic.action_layer:
+                    break
+                x = torch.relu(layer(x))
+                probe_relus.record(f"basic_fc{i + 1}", x)
+            hidden = critic.hidden(features, tb.action / self.config.action_max)
+            probe_relus.record(f"basic_fc{len(critic.layers)}", hidden)
+            q_basic = critic.out(hidden)
+        q = {"meta_q": health.q_health(q_meta), "basic_q": health.q_health(q_basic)}
+        norms = {name: o.norms for name, o in self.owners.items() if o.norms}
+        for o in self.owners.values():
+            o.measure = True  # the next update measures its gradients
+        return health.flat_health(probe_relus.layers, q, norms)
 
     def _on_test_performance(self) -> None:
         """§5.2: anneal each actor's learning rate as its test performance improves."""

@@ -44,6 +44,7 @@ class HDDPGActing(nn.Module):
     def __init__(self, config: HDDPGConfig, spec: ObsSpec) -> None:
         super().__init__()
         self.pooling = config.pooling
+        self.pixel_offset = config.pixel_offset
         self.sensors = SensorScale(config.sensor_scale)
         self.image = spec.image
         init = output_init(spec.image)
@@ -77,7 +78,7 @@ class HDDPGActing(nn.Module):
         """The shared conv part's maps after each layer ([] in the image-free variant)."""
         if self.shared_conv is None:
             return []
-        x = image_to_float(image)
+        x = image_to_float(image, self.pixel_offset)
         maps = []
         for layer in self.shared_conv.layers:
             x = torch.relu_(layer(x))

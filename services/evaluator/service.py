@@ -24,10 +24,12 @@ from typing import Any
 import torch
 import zenoh
 
+from agents.common.weights import export_weights
 from agents.registry import algorithm
 from protocol.messages import EvalResult, LearnerStatus
 from protocol.streams import declare_alive, declare_publisher, has_subscribers
 from services.evaluator.plots import plot_learning_curves, read_eval_log
+from services.evaluator.policies import PolicyKeeper
 from services.evaluator.testing import (
     Evaluated,
     StoppedError,
@@ -86,6 +88,8 @@ class EvaluatorService:
         self.unsent: deque[bytes] = deque(maxlen=UNSENT_RESULTS)
         """Results (in eval.jsonl already) not yet published: no learner subscribed."""
         self.tasks = [exp.spec.task_names.index(t) for t in exp.basic_tasks()]
+        kind = "compound" if exp.test_compound else "basic"
+        self.keeper = PolicyKeeper(ctx.folder.policies, kind)
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         msg = decode_or_count(sample, LearnerStatus, self.ctx.experiment.limits, self.rejects)
@@ -175,6 +179,8 @@ class EvaluatorService:
                 f.write(data + b"\n")
             self.last[result.kind] = result
             log.info("%s", describe(result))
+            if self.keeper.keep(result, export_weights(self.policy.network)):
+                log.info("best %s test so far: policy saved", result.kind)
         self.evaluations += 1
         every = self.settings.every_episodes
         latest = status_episodes(self.status.value) or episodes

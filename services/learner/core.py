@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from agents.common.batch import Batch
 from agents.registry import algorithm
 from protocol.messages import ExperienceBatch
 from services.config import Experiment
@@ -23,6 +24,9 @@ from services.learner.rate_limiter import RateLimiter
 from services.learner.replay import Added, Replay, ReplayStats
 
 log = logging.getLogger(__name__)
+
+PROBE_STATES = 256
+"""Replay states of the health probe set (drawn once per learner process)."""
 
 
 @dataclass
@@ -79,6 +83,8 @@ class LearnerCore:
         self.lag = LagWindow()
         self._update_of_version: OrderedDict[int, int] = OrderedDict()
         self.last_losses: dict[str, float] = {}
+        self.probe: Batch | None = None
+        self._probe_seed = seed + 1
 
     # -- experience --------------------------------------------------------------------
     def ingest(self, batch: ExperienceBatch) -> Added:
@@ -113,6 +119,20 @@ class LearnerCore:
         self.last_losses = self.learner.update(batch)
         self.rate.updated()
         return self.last_losses
+
+    # -- health ------------------------------------------------------------------------
+    def measure_health(self) -> dict[str, float]:
+        """Network health on a fixed probe set of replay states (``agents/common/health.py``).
+
+        The probe is drawn once, uniformly from its own generator (training batches are
+        unchanged), when replay first holds ``PROBE_STATES`` transitions; {} before.
+        """
+        if self.probe is None:
+            if len(self.replay) < PROBE_STATES:
+                return {}
+            rng = np.random.default_rng(self._probe_seed)
+            self.probe = self.replay.sample(PROBE_STATES, rng=rng)
+        return self.learner.health(self.probe)
 
     @property
     def update_count(self) -> int:

@@ -295,8 +295,20 @@ class Replay:
             return batch_size >= self.n_actors and bool((self.index.count > 0).all())
         return True
 
-    def sample(self, batch_size: int) -> Batch:
-        """A minibatch (balanced per actor when configured), stacks rebuilt from frames."""
+    def sample(self, batch_size: int, rng: np.random.Generator | None = None) -> Batch:
+        """A minibatch (balanced per actor when configured), stacks rebuilt from frames.
+
+        ``rng`` draws it from another generator than the replay's own (a health probe
+        must not change the training batches that follow)."""
+        own = self.rng
+        if rng is not None:
+            self.rng = rng
+        try:
+            return self._sample(batch_size)
+        finally:
+            self.rng = own
+
+    def _sample(self, batch_size: int) -> Batch:
         idx = self._draw(batch_size)
         if self.k:
             stale = self.oldest_frame[idx] < self.frames_written - self.frame_capacity

@@ -22,6 +22,7 @@ global environment steps (republished as it moves by ≥ 0.01).
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import queue
@@ -31,6 +32,7 @@ from typing import Any
 import torch
 import zenoh
 
+from agents.common import health
 from hddpg.errors import HddpgError
 from protocol.errors import ProtocolError
 from protocol.messages import (
@@ -94,6 +96,9 @@ class LearnerService:
         self._next_status = 0.0
         self._last_status = -1.0
         self._next_checkpoint = time.monotonic() + self.settings.checkpoint_every_s
+        self._next_health = time.monotonic() + self.settings.health_every_s
+        self.health: dict[str, float] = {}
+        self._health_warnings: list[str] = []
         self._waiting_s = 0.0
         self.waited_s = 0.0
         """Total seconds the learner thread waited for experience (a metrics counter)."""
@@ -216,6 +221,7 @@ class LearnerService:
             core.update()
             if core.update_count % self.settings.publish_every_updates == 0:
                 self._publish_weights()
+                self._measure_health()
         self._publish_status()
         if self.metrics.due():
             self._publish_metrics()
@@ -332,6 +338,33 @@ class LearnerService:
         self._next_status = now + self.settings.status_period_s
         self.status_pub.put(self.status().encode())
 
+    def _measure_health(self) -> None:
+        """Network health at a weights publish, at most every ``health_every_s``."""
+        every = self.settings.health_every_s
+        now = time.monotonic()
+        if not every or now < self._next_health:
+            return
+        self._next_health = now + every
+        values = self.core.measure_health()
+        if not values:
+            return
+        self.health = values
+        warnings = health.warnings(values)
+        if warnings != self._health_warnings:
+            for w in warnings:
+                log.warning("health at update %d: %s", self.core.update_count, w)
+            self._health_warnings = warnings
+        row = {
+            "updates": self.core.update_count,
+            "episodes": self.core.episodes,
+            "transitions": self.core.transitions_inserted,
+            "time_s": time.time(),
+            **values,
+            "warnings": warnings,
+        }
+        with self.ctx.folder.health_log.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+
     def _publish_metrics(self) -> None:
         core, st = self.core, self.core.replay.stats
         now = time.monotonic()
@@ -376,6 +409,7 @@ class LearnerService:
             **core.lag.take(),
             **{f"sigma_{g}": s for g, s in enumerate(sigma)},
             **{f"loss.{k}": v for k, v in core.last_losses.items()},
+            **{f"health.{k}": v for k, v in self.health.items()},
         }
         self.metrics.publish(counters, gauges)
 
@@ -391,6 +425,9 @@ class LearnerService:
         )
         self.checkpoints_written += 1
         self._next_checkpoint = time.monotonic() + self.settings.checkpoint_every_s
+        self._next_health = time.monotonic() + self.settings.health_every_s
+        self.health: dict[str, float] = {}
+        self._health_warnings: list[str] = []
         log.info(
             "checkpoint %s: update %d, weights version %d (%.2f s)",
             path.name,

@@ -118,3 +118,21 @@ def test_device_selection_falls_back_to_cpu_and_rejects_missing_cuda():
             select_device("cuda")
     with pytest.raises(ConfigError):
         select_device("warp-drive")
+
+
+def test_hddpg_departs_from_table_5_1_only_where_the_camera_ab_showed_it_must():
+    """The defaults that depart (docs/REPRODUCTION.md) and the thesis-literal config."""
+    from services.config import load_experiment
+
+    c = HDDPGConfig()
+    assert (c.l2_style, c.pixel_offset, c.epsilon_anneal_steps) == ("decoupled", 0.5, 20_000)
+    assert (c.meta_loss, c.shared_conv_lr) == ("mse", None)  # tried, not adopted
+    literal = load_experiment(
+        "configs/hddpg_approach_object_table51.toml", resolve_env=False
+    ).agent.config
+    assert (literal.l2_style, literal.pixel_offset, literal.epsilon_anneal_steps) == (
+        "gradient",
+        0.0,
+        100_000,
+    )
+    assert (literal.meta_lr, literal.meta_l2, literal.basic_l2) == (0.0025, 0.01, 0.01)

@@ -154,7 +154,7 @@ def test_epsilon_is_annealed_linearly_from_1_to_0_1_then_held():
     assert epsilon(100_000, 1.0, 0.1, 100_000) == pytest.approx(0.1)
     assert epsilon(10**7, 1.0, 0.1, 100_000) == pytest.approx(0.1)
     learner = HDDPGLearner(HDDPGConfig(), SENSORS, device="cpu")
-    assert learner.exploration(25_000).epsilon == pytest.approx(0.775)
+    assert learner.exploration(5_000).epsilon == pytest.approx(0.775)  # of 20 000
 
 
 def test_epsilon_greedy_is_greedy_at_0_and_uniform_at_1():

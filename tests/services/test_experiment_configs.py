@@ -98,3 +98,28 @@ def test_a_service_given_a_bad_file_exits_with_one_line(tmp_path):
     assert lines == ["hddpg: error: agent.n_actors: expected 6, one actor per task of Basic6 "
                      "(forward, backward, forward_left, forward_right, reverse_left, "
                      "reverse_right), got 3"]  # fmt: skip
+
+
+def test_overrides_set_table_keys_in_toml_syntax_and_are_recorded_in_the_source():
+    exp = load_experiment(
+        "configs/default.toml",
+        resolve_env=False,
+        overrides=["agent.meta_l2=0", 'agent.l2_style="gradient"', "run.seed=3"],
+    )
+    assert (exp.agent.config.meta_l2, exp.agent.config.l2_style, exp.run.seed) == (
+        0,
+        "gradient",
+        3,
+    )
+    assert "# overrides: agent.meta_l2=0" in exp.source
+
+
+@pytest.mark.parametrize("bad", ["agent", "agent.meta_l2", "=3", "agent.=1"])
+def test_a_malformed_override_is_one_readable_error(bad):
+    with pytest.raises(ConfigError, match=r"expected table\.key=value"):
+        load_experiment("configs/default.toml", resolve_env=False, overrides=[bad])
+
+
+def test_an_override_of_an_unknown_key_names_it():
+    with pytest.raises(ConfigError, match=r"agent\.meta_l3"):
+        load_experiment("configs/default.toml", resolve_env=False, overrides=["agent.meta_l3=0"])

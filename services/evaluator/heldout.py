@@ -1,0 +1,228 @@
+"""``hddpg eval RUN``: the held-out test of a saved policy.
+
+The evaluator's periodic tests are 10 episodes each and pick the best of ~50 of them, so
+"best 10-episode success" is an optimistic figure (the thesis's Table 5-2 reports it).
+This command tests one saved policy on many episodes (100 by default) from start poses
+no periodic test used (seeds ``derive_seed(run seed, "heldout", j)``), without
+exploration, and reports what a reviewer needs to trust it:
+
+- success rate with its Wilson 95 % interval,
+- mean episode reward ± std, mean steps,
+- events by kind (success / crash / tipped / stuck / time_limit);
+
+as JSON (``runs/<run>/heldout-<which>.json``, or ``--out``) and a picture of the first
+``--pictures`` trajectories (``.png`` beside it).
+
+``--checkpoint best`` is the policy of the run's best periodic test, ``latest`` that of
+its latest test (both kept by the evaluator in ``runs/<run>/policies/``), and an integer
+N the acting weights of the learner's checkpoint ``ckpt-N.pt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hddpg.errors import ConfigError
+from hddpg.machine import describe_machine
+from services.runs import RunFolder
+
+Z95 = 1.959963984540054
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % by default)."""
+    if n <= 0:
+        return 0.0, 1.0
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def checkpoint_weights(folder: RunFolder, exp: Any, sequence: int) -> dict[str, np.ndarray]:
+    """The acting weights of learner checkpoint ``ckpt-<sequence>.pt``."""
+    from agents.registry import algorithm
+    from services.learner.checkpoint import list_checkpoints, read_checkpoint
+
+    found = dict(list_checkpoints(folder.checkpoints))
+    if sequence not in found:
+        have = ", ".join(str(s) for s in sorted(found)) or "none"
+        raise ConfigError(f"--checkpoint {sequence}: no such checkpoint (have: {have})")
+    try:
+        ckpt = read_checkpoint(found[sequence])
+    except ValueError as e:
+        raise ConfigError(f"--checkpoint {sequence}: {e}") from None
+    learner = algorithm(exp.agent.algorithm).learner_cls(
+        exp.agent.config, exp.spec.obs_spec, device="cpu"
+    )
+    learner.load_state_dict(ckpt.state["learner"])
+    return learner.export_weights()
+
+
+def run_heldout(
+    exp: Any,
+    weights: dict[str, np.ndarray],
+    episodes: int,
+    *,
+    seed_word: str = "heldout",
+    keep_poses: int = 0,
+    progress: Any = None,
+) -> dict[str, Any]:
+    """``episodes`` noise-free compound episodes; the figures, and the first poses."""
+    from agents.registry import algorithm
+    from services.runtime import derive_seed
+    from services.sim.registry import make_env
+    from services.sim.units import thesis_to_env
+
+    policy = algorithm(exp.agent.algorithm).policy_cls(
+        exp.agent.config, exp.spec.obs_spec, device="cpu"
+    )
+    policy.load_weights(weights)
+    env = make_env(exp.env.scenario, exp.env.config)
+    rewards, steps, events, trajectories = [], [], Counter(), []
+    try:
+        for j in range(episodes):
+            obs, info = env.reset(seed=derive_seed(exp.run.seed, seed_word, j))
+            policy.begin_episode()
+            poses, total, n = [info["pose"].copy()], 0.0, 0
+            while True:
+                d = policy.act(obs, explore=False)
+                obs, r, terminated, truncated, info = env.step(thesis_to_env(d.action))
+                total, n = total + float(r), n + 1
+                poses.append(info["pose"].copy())
+                if terminated or truncated:
+                    break
+            rewards.append(total)
+            steps.append(n)
+            events[str(info["event"])] += 1
+            if j < keep_poses:
+                trajectories.append({"poses": np.asarray(poses), "event": info["event"]})
+            if progress is not None:
+                progress(j + 1, events["success"])
+    finally:
+        env.close()
+    successes = events["success"]
+    lo, hi = wilson_interval(successes, episodes)
+    return {
+        "episodes": episodes,
+        "success_rate": successes / episodes,
+        "success_wilson95": [lo, hi],
+        "reward_mean": float(np.mean(rewards)),
+        "reward_std": float(np.std(rewards)),
+        "steps_mean": float(np.mean(steps)),
+        "events": dict(sorted(events.items())),
+        "_trajectories": trajectories,
+    }
+
+
+def trajectories_figure(
+    exp: Any, trajectories: list[dict[str, Any]], title: str, path: Path
+) -> None:
+    """The arena from above with the held-out episodes' trajectories (Fig 5.2, right)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from services.sim.registry import make_env
+    from services.sim.show import draw_layout, draw_trajectory
+
+    env = make_env(exp.env.scenario, exp.env.config)
+    try:
+        layout = env.unwrapped.layout
+    finally:
+        env.close()
+    fig, ax = plt.subplots(figsize=(6, 6), constrained_layout=True)
+    draw_layout(ax, layout)
+    for t in trajectories:
+        draw_trajectory(ax, t["poses"], t["event"])
+    ax.set_title(title, fontsize=9)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="hddpg eval",
+        description="Held-out test of a run's saved policy (success with a Wilson 95 % interval).",
+    )
+    p.add_argument("run", help="run id (a folder under --runs-dir)")
+    p.add_argument("--checkpoint", default="best", help="best | latest | N (ckpt-N.pt)")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    p.add_argument("--pictures", type=int, default=10, help="trajectories drawn (0: none)")
+    p.add_argument("--out", type=Path, default=None, help="JSON file (default: in the run)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from rich.progress import Progress
+
+    from services.config import load_experiment
+    from services.evaluator.policies import load_policy_weights
+
+    args = _parser().parse_args(argv)
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes: expected a positive integer, got {args.episodes}")
+    folder = RunFolder(args.runs_dir, args.run)
+    if not folder.config.is_file():
+        raise ConfigError(f"run {args.run!r}: {folder.config} does not exist")
+    exp = load_experiment(folder.config)
+    if not exp.test_compound:
+        raise ConfigError(f"run {args.run!r}: {exp.env.scenario} has no compound task to test")
+    which = str(args.checkpoint)
+    if which in ("best", "latest"):
+        weights, info = load_policy_weights(folder.policies, which)
+    elif which.isdigit():
+        weights, info = checkpoint_weights(folder, exp, int(which)), {"checkpoint": int(which)}
+    else:
+        raise ConfigError(f"--checkpoint: expected best, latest or a number, got {which!r}")
+    t0 = time.monotonic()
+    with Progress(transient=True) as bar:
+        task = bar.add_task(f"{args.run} ({which})", total=args.episodes)
+
+        def progress(done: int, successes: int) -> None:
+            bar.update(task, completed=done, description=f"{args.run} ({which}) {successes}/{done}")
+
+        res = run_heldout(exp, weights, args.episodes, keep_poses=args.pictures, progress=progress)
+    trajectories = res.pop("_trajectories")
+    out = args.out or folder.path / f"heldout-{which}.json"
+    report = {
+        "run": args.run,
+        "checkpoint": which,
+        "policy": info,
+        "scenario": exp.env.scenario,
+        "algorithm": exp.agent.algorithm,
+        **res,
+        "seeds": f"derive_seed({exp.run.seed}, 'heldout', j), j = 0..{args.episodes - 1}",
+        "wall_s": round(time.monotonic() - t0, 1),
+        "machine": describe_machine(),
+    }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=1) + "\n")
+    lo, hi = res["success_wilson95"]
+    print(
+        f"{args.run} ({which}, {info.get('global_episode', info.get('checkpoint', '?'))}): "
+        f"success {res['success_rate']:.0%} (Wilson 95 % {lo:.0%}–{hi:.0%}) over "
+        f"{args.episodes} episodes, reward {res['reward_mean']:.2f} ± {res['reward_std']:.2f}, "
+        f"steps {res['steps_mean']:.1f}, events {res['events']}"
+    )
+    print(f"wrote {out}")
+    if trajectories:
+        png = out.with_suffix(".png")
+        title = (
+            f"{exp.agent.algorithm} {exp.env.scenario}, run {args.run} ({which}): "
+            f"{len(trajectories)} held-out episodes"
+        )
+        trajectories_figure(exp, trajectories, title, png)
+        print(f"wrote {png}")
+    return 0

@@ -1,0 +1,85 @@
+"""The network-health detector (agents/common/health.py) on layers killed on purpose."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from conftest import random_batch
+
+from agents.common import health
+from agents.common.spec import ObsSpec
+from agents.hddpg.config import HDDPGConfig
+from agents.hddpg.learning import HDDPGLearner
+
+SPEC = ObsSpec(frame_stack=4, image=True, sensor_dim=6)
+
+
+@pytest.fixture(scope="module")
+def probe():
+    return random_batch(SPEC, 4, 64, np.random.default_rng(0))
+
+
+def fresh_learner() -> HDDPGLearner:
+    return HDDPGLearner(HDDPGConfig(), SPEC, device="cpu")
+
+
+def test_layer_activity_counts_units_never_positive_as_dead():
+    x = torch.tensor([[1.0, -1.0, 0.0], [2.0, -3.0, 0.5]])  # unit 1 never positive
+    a = health.layer_activity(x)
+    assert a.units == 3 and a.alive == pytest.approx(2 / 3)
+    assert a.active == pytest.approx(3 / 6)
+
+
+def test_a_fresh_h_ddpg_learner_reports_every_relu_layer_alive(probe):
+    values = fresh_learner().health(probe)
+    names = {k[6:] for k in values if k.startswith("alive.")}
+    assert names == {
+        "conv1", "conv2", "conv3", "mlpconv", "mlpconv_p1", "mlpconv_p2",
+        "meta_fc1", "meta_fc2", "basic_fc1", "basic_fc2",
+    }  # fmt: skip
+    assert all(values[f"alive.{n}"] > 0.3 for n in names)
+    assert not [w for w in health.warnings(values) if "dead" in w]
+
+
+def test_killing_the_meta_critics_first_layer_is_reported(probe):
+    learner = fresh_learner()
+    with torch.no_grad():
+        learner.networks.acting.meta_critic.layers[0].bias.fill_(-1e3)
+    values = learner.health(probe)
+    assert values["alive.meta_fc1"] == 0.0
+    assert "meta_fc1 dead (0% of units alive)" in health.warnings(values)
+    # nothing reaches the output: the meta Q is the same in every state, and says so
+    assert values["meta_q.advantage_spread"] < health.BLIND_BELOW
+    assert any(w.startswith("meta_q blind") for w in health.warnings(values))
+
+
+def test_killing_a_shared_conv_layer_is_reported(probe):
+    learner = fresh_learner()
+    with torch.no_grad():
+        learner.networks.acting.shared_conv.layers[0].bias.fill_(-1e3)
+    warnings = health.warnings(learner.health(probe))
+    assert "conv1 dead (0% of units alive)" in warnings
+    assert not any(w.startswith("conv3") for w in warnings)  # constant, but not dead
+
+
+def test_a_meta_critic_that_sees_the_state_is_not_blind(probe):
+    learner = fresh_learner()
+    with torch.no_grad():
+        torch.nn.init.normal_(learner.networks.acting.meta_critic.layers[-1].weight, std=1.0)
+    values = learner.health(probe)
+    assert values["meta_q.advantage_spread"] > 10 * health.BLIND_BELOW
+    assert sum(values[f"meta_q.choice_{g}"] for g in range(4)) == pytest.approx(1.0)
+
+
+def test_the_norms_of_an_update_separate_the_td_and_l2_gradients(probe):
+    learner = fresh_learner()
+    learner.health(probe)  # asks the next update to measure
+    learner.update(probe)
+    values = learner.health(probe)
+    meta_l2 = learner.config.meta_l2
+    assert values["meta_critic.grad_l2_norm"] == pytest.approx(
+        meta_l2 * values["meta_critic.weight_norm"], rel=1e-6
+    )
+    assert values["meta_critic.grad_td_norm"] > 0
+    assert "meta_critic.l2_over_td.acting.meta_critic.layers.0" in values

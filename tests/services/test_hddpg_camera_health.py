@@ -1,0 +1,47 @@
+"""Guard: h-DDPG's meta critic keeps seeing through the camera (issue: "a meta critic
+that sees"). Real ApproachObject frames, the real learner and replay, in one process
+(``services.inprocess``): a few hundred updates after learning starts, the default
+config keeps the shared conv and the meta critic's FC layers alive and its Q depends on
+the state; Table 5-1 taken literally (L2 in the gradient before Adam, pixels in [0, 1])
+collapses within the same updates — so this test demonstrably detects the collapse.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from agents.common import health
+from services.config import load_experiment
+from services.inprocess import InProcessLoop
+
+UPDATES = 300
+SHORT = ["learner.min_replay=300", "run.episodes=100"]
+WATCHED = ("conv1", "conv2", "conv3", "meta_fc1", "meta_fc2")
+
+
+def final_health(config: str) -> dict[str, float]:
+    loop = InProcessLoop(load_experiment(config, overrides=SHORT))
+    try:
+        result = loop.run(updates=UPDATES, health_every=UPDATES)
+    finally:
+        loop.close()
+    return result.health()[-1]
+
+
+@pytest.mark.timeout(180)
+def test_default_h_ddpg_keeps_its_shared_conv_and_meta_critic_alive():
+    h = final_health("configs/default.toml")
+    alive = {layer: h[f"alive.{layer}"] for layer in WATCHED}
+    assert all(a >= health.DEAD_BELOW for a in alive.values()), alive
+    assert h["meta_q.advantage_spread"] > 10 * health.BLIND_BELOW, h["meta_q.advantage_spread"]
+    assert not health.warnings(h)
+
+
+@pytest.mark.timeout(180)
+def test_table_5_1_literal_l2_and_pixels_collapse_the_meta_critic():
+    h = final_health("configs/hddpg_approach_object_table51.toml")
+    dead = [layer for layer in WATCHED if h[f"alive.{layer}"] < health.DEAD_BELOW]
+    assert dead, {layer: h[f"alive.{layer}"] for layer in WATCHED}
+    assert any("dead" in w for w in health.warnings(h))
+    # the default's meta Q varies > 10 x BLIND_BELOW across states; this one is fading out
+    assert h["meta_q.advantage_spread"] < 10 * health.BLIND_BELOW
