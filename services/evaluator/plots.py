@@ -99,3 +99,46 @@ _DASHES = ("-", "--", ":", "-.")
 
 def _gaps(x: list[float]) -> list[float]:
     return [b - a for a, b in itertools.pairwise(x) if b > a] or [10.0]
+
+
+HEALTH_LAYERS = ("conv1", "conv2", "conv3", "mlpconv", "meta_fc1", "meta_fc2", "basic_fc1")
+
+
+def read_health_log(path: Path) -> list[dict[str, Any]]:
+    """Rows of a ``health.jsonl`` (the learner's, or ``services.inprocess --out``)."""
+    return [r for r in read_eval_log(path) if "updates" in r and r.get("kind", "health") == "health"]
+
+
+def plot_health(runs: dict[str, list[dict[str, Any]]], out: Path, title: str = "") -> Path | None:
+    """Network health against learner updates, one column per run: the alive fraction of
+    each ReLU layer (top) and the meta critic's advantage spread across probe states
+    (bottom, log scale) — a dead conv or a blind meta critic shows at a glance."""
+    runs = {name: rows for name, rows in runs.items() if rows}
+    if not runs:
+        return None
+    fig, axes = plt.subplots(
+        2, len(runs), figsize=(4.2 * len(runs), 6), squeeze=False, sharex="col", sharey="row"
+    )
+    for col, (name, rows) in enumerate(runs.items()):
+        x = [r["updates"] for r in rows]
+        top, bottom = axes[0][col], axes[1][col]
+        for layer, style in zip(HEALTH_LAYERS, itertools.cycle(["-", "--", ":"]), strict=False):
+            key = f"alive.{layer}"
+            if any(key in r for r in rows):
+                top.plot(x, [r.get(key, float("nan")) for r in rows], style, label=layer)
+        top.set_title(name, fontsize=9)
+        top.set_ylim(-0.03, 1.03)
+        spread = [max(r.get("meta_q.advantage_spread", 0.0), 1e-9) for r in rows]
+        bottom.semilogy(x, spread, color="k")
+        bottom.axhline(1e-3, color="tab:red", lw=0.8, ls="--")
+        bottom.set_xlabel("learner updates")
+    axes[0][0].set_ylabel("fraction of units alive")
+    axes[1][0].set_ylabel("meta Q advantage spread\n(red: blind below 1e-3)")
+    axes[0][-1].legend(fontsize=7, loc="lower right")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out

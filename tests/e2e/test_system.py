@@ -57,6 +57,17 @@ def test_the_system_learns_evaluates_stops_and_resumes(tmp_path):
         result = wait_for(lambda: watcher.evals and watcher.evals[0], 90, "an evaluation")
         assert result["episodes"] == 10 and result["schema"] == "hddpg.v1.EvalResult"
         assert watcher.learner()["schema"] == "hddpg.v1.Metrics"
+        # network health on the probe set, in the learner's metrics
+        gauges = wait_for(
+            lambda: (
+                "health.alive.meta_fc1" in watcher.learner()["gauges"]
+                and watcher.learner()["gauges"]
+            ),
+            30,
+            "health gauges",
+        )
+        assert 0.0 <= gauges["health.alive.meta_fc1"] <= 1.0
+        assert sum(gauges[f"health.meta_q.choice_{g}"] for g in range(4)) == pytest.approx(1.0)
     finally:
         up.send_signal(signal.SIGTERM)
         rc = up.wait(timeout=90)
@@ -71,6 +82,24 @@ def test_the_system_learns_evaluates_stops_and_resumes(tmp_path):
     evals = [json.loads(line) for line in (folder / "eval.jsonl").read_text().splitlines()]
     assert evals and all(e["episodes"] == 10 for e in evals)
     assert (folder / "plots" / "learning_curves.png").stat().st_size > 0
+    health = [json.loads(line) for line in (folder / "health.jsonl").read_text().splitlines()]
+    assert health and all("alive.meta_fc1" in h and "warnings" in h for h in health)
+    best = json.loads((folder / "policies" / "best.json").read_text())
+    assert best["kind"] == "compound" and (folder / "policies" / "best.npz").stat().st_size > 0
+
+    # the held-out test of the best policy: its own start poses, a Wilson interval
+    heldout = subprocess.run(
+        [sys.executable, "-m", "hddpg.cli", "eval", run, "--runs-dir", str(runs),
+         "--episodes", "5", "--pictures", "2"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert heldout.returncode == 0, heldout.stderr[-3000:]
+    report = json.loads((folder / "heldout-best.json").read_text())
+    assert report["episodes"] == 5 and sum(report["events"].values()) == 5
+    lo, hi = report["success_wilson95"]
+    assert 0.0 <= lo <= report["success_rate"] <= hi <= 1.0
+    assert report["policy"]["global_episode"] == best["global_episode"]
+    assert (folder / "heldout-best.png").stat().st_size > 0
     ckpts = sorted((folder / "checkpoints").glob("ckpt-*.pt"))
     state = torch.load(ckpts[-1], weights_only=True)
     assert state["clean"]

@@ -1,0 +1,56 @@
+"""The held-out test's figures: the Wilson interval and which tested policy is kept."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hddpg.errors import ConfigError
+from protocol.messages import EvalResult
+from services.evaluator.heldout import wilson_interval
+from services.evaluator.policies import PolicyKeeper, load_policy_weights
+
+
+@pytest.mark.parametrize(
+    ("k", "n", "lo", "hi"),
+    [
+        (95, 100, 0.8882, 0.9785),
+        (10, 10, 0.7225, 1.0),
+        (0, 10, 0.0, 0.2775),
+        (50, 100, 0.4038, 0.5962),
+    ],
+)
+def test_wilson_interval_matches_the_textbook_values(k, n, lo, hi):
+    got = wilson_interval(k, n)
+    assert got == pytest.approx((lo, hi), abs=1e-4)
+
+
+def compound(success: float, reward: float, episode: int) -> EvalResult:
+    return EvalResult(
+        kind="compound", episodes=10, weights_version=episode, update_count=episode,
+        global_episode=episode, reward_mean=reward, reward_std=0.0, steps_mean=10.0,
+        success_rate=success, scenario="ApproachObject", evaluator="0", time_s=0.0,
+    )  # fmt: skip
+
+
+def test_the_keeper_saves_every_test_as_latest_and_only_improvements_as_best(tmp_path):
+    keeper = PolicyKeeper(tmp_path, "compound")
+    w = {"a": np.zeros(2, np.float32)}
+    assert keeper.keep(compound(0.5, 1.0, 100), {"a": np.full(2, 1, np.float32)})
+    assert not keeper.keep(compound(0.4, 9.0, 200), w)  # lower success, whatever the reward
+    assert keeper.keep(compound(0.5, 2.0, 300), {"a": np.full(2, 3, np.float32)})  # tie: reward
+    assert not keeper.keep(compound(0.5, 2.0, 400), w)  # equal is not better
+    best, info = load_policy_weights(tmp_path, "best")
+    latest, latest_info = load_policy_weights(tmp_path, "latest")
+    assert best["a"].tolist() == [3, 3] and info["global_episode"] == 300
+    assert latest["a"].tolist() == [0, 0] and latest_info["global_episode"] == 400
+    # a restarted evaluator knows the best so far
+    assert not PolicyKeeper(tmp_path, "compound").keep(compound(0.5, 1.5, 500), w)
+    assert json.loads((tmp_path / "best.json").read_text())["global_episode"] == 300
+
+
+def test_a_missing_saved_policy_is_one_readable_error(tmp_path):
+    with pytest.raises(ConfigError, match="no test saved it yet"):
+        load_policy_weights(tmp_path, "best")
