@@ -43,7 +43,7 @@ from services.evaluator.testing import (
 from services.learner.core import LearnerCore
 from services.runtime import derive_seed
 from services.sim.registry import make_env
-from services.sim.units import thesis_to_env
+from services.sim.stepping import act_and_record
 
 
 @dataclass
@@ -94,25 +94,14 @@ class InProcessLoop:
                 obs, _ = self.env.reset(seed=derive_seed(self.exp.run.seed, "ep", res.episodes))
                 self.policy.begin_episode()
                 self.recorder.begin_episode(obs)
-            d = self.policy.act(obs, explore=True)
-            obs_next, _, terminated, truncated, info = self.env.step(thesis_to_env(d.action))
-            self.recorder.record(
-                obs_next,
-                action=d.action,
-                actor=d.actor,
-                rewards=info["rewards"],
-                meta_reward=info["meta_reward"],
-                terminated=terminated,
-                truncated=truncated,
-                event=info["event"],
-            )
+            step = act_and_record(self.env, self.policy, self.recorder, obs)
             res.env_steps += 1
-            obs = obs_next
-            if terminated or truncated or self.recorder.pending >= self.exp.sim.batch_size:
+            obs = step.obs
+            if step.done or self.recorder.pending >= self.exp.sim.batch_size:
                 batch = self.recorder.take()
                 if batch is not None:
                     core.ingest(batch)
-            if terminated or truncated:
+            if step.done:
                 obs = None
                 res.episodes += 1
                 if test_every and res.episodes % test_every == 0 and core.update_count:

@@ -106,7 +106,9 @@ HEALTH_LAYERS = ("conv1", "conv2", "conv3", "mlpconv", "meta_fc1", "meta_fc2", "
 
 def read_health_log(path: Path) -> list[dict[str, Any]]:
     """Rows of a ``health.jsonl`` (the learner's, or ``services.inprocess --out``)."""
-    return [r for r in read_eval_log(path) if "updates" in r and r.get("kind", "health") == "health"]
+    return [
+        r for r in read_eval_log(path) if "updates" in r and r.get("kind", "health") == "health"
+    ]
 
 
 def plot_health(runs: dict[str, list[dict[str, Any]]], out: Path, title: str = "") -> Path | None:

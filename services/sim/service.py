@@ -56,7 +56,7 @@ from services.runtime import (
     open_service_session,
 )
 from services.sim.registry import make_env
-from services.sim.units import thesis_to_env
+from services.sim.stepping import act_and_record
 
 log = logging.getLogger("sim")
 
@@ -208,31 +208,19 @@ class SimService:
             self._swap_weights(session)
             if not self._wait_for_credit():
                 break
-            decision = self.policy.act(obs, explore=True)
-            obs_next, reward, terminated, truncated, info = self.env.step(
-                thesis_to_env(decision.action)
-            )
-            self.recorder.record(
-                obs_next,
-                action=decision.action,
-                actor=decision.actor,
-                rewards=info["rewards"],
-                meta_reward=info["meta_reward"],
-                terminated=terminated,
-                truncated=truncated,
-                event=info["event"],
-                weights_version=self.weights.version,
+            step = act_and_record(
+                self.env, self.policy, self.recorder, obs, weights_version=self.weights.version
             )
             self.steps += 1
-            ep_return += float(reward)
-            if info["event"] is not None:
-                self.events[info["event"]] += 1
-            obs = obs_next
-            if terminated or truncated:
+            ep_return += step.reward
+            if step.info["event"] is not None:
+                self.events[step.info["event"]] += 1
+            obs = step.obs
+            if step.done:
                 self.episodes += 1
                 self.returns.append(ep_return)
                 obs = None
-            if terminated or truncated or self.recorder.pending >= self.settings.batch_size:
+            if step.done or self.recorder.pending >= self.settings.batch_size:
                 self._send()
             if self.metrics.due():
                 self._publish_metrics()

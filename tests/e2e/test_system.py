@@ -91,7 +91,7 @@ def test_the_system_learns_evaluates_stops_and_resumes(tmp_path):
     heldout = subprocess.run(
         [sys.executable, "-m", "hddpg.cli", "eval", run, "--runs-dir", str(runs),
          "--episodes", "5", "--pictures", "2"],
-        capture_output=True, text=True, timeout=120,
+        check=False, capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert heldout.returncode == 0, heldout.stderr[-3000:]
     report = json.loads((folder / "heldout-best.json").read_text())
