@@ -9,6 +9,7 @@ are the thesis's tables. ``from_mapping`` builds such a dataclass from a plain m
 from __future__ import annotations
 
 import dataclasses
+import json
 import tomllib
 import types
 import typing
@@ -31,6 +32,28 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"config file {str(path)!r} does not exist") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config file {str(path)!r} is not valid TOML: {e}") from None
+
+
+def dump_toml(data: Mapping[str, Any]) -> str:
+    """An experiment document (tables of scalars and lists) as TOML text that
+    ``tomllib`` reads back to the same mapping; top-level scalars first."""
+
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int | float):
+            return repr(v)
+        if isinstance(v, str):
+            return json.dumps(v)  # a JSON string is a valid TOML basic string
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        raise ConfigError(f"dump_toml: cannot write {type(v).__name__} {v!r}")
+
+    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, Mapping)]
+    for table, body in data.items():
+        if isinstance(body, Mapping):
+            lines += ["", f"[{table}]", *(f"{k} = {value(v)}" for k, v in body.items())]
+    return "\n".join(lines).lstrip("\n") + "\n"
 
 
 def from_mapping(cls: type[T], data: Mapping[str, Any] | None, *, where: str = "") -> T:

@@ -29,7 +29,7 @@ from typing import Any
 
 from agents.common.spec import ObsSpec
 from agents.registry import algorithm, load_config
-from hddpg.config import from_mapping, load_toml
+from hddpg.config import dump_toml, from_mapping, load_toml
 from hddpg.errors import ConfigError
 from protocol.keys import validate_name
 from protocol.limits import Limits
@@ -350,8 +350,9 @@ def load_experiment(
     path = Path(path)
     data = apply_overrides(load_toml(path), overrides)
     source = path.read_text()
-    if overrides:
-        source += "\n# overrides: " + " ".join(overrides) + "\n"
+    if overrides:  # the effective experiment, which a run folder must hold
+        head = f"# {path} with overrides: {' '.join(overrides)} (its comments are in {path})\n"
+        source = head + dump_toml(data)
     return experiment_from_mapping(data, source=source, resolve_env=resolve_env)
 
 

@@ -258,12 +258,19 @@ def resolve_run(args: argparse.Namespace) -> tuple[Experiment, RunFolder, bool]:
         raise ConfigError("up: give an experiment file (CONFIG) or --run ID to resume")
     if args.run is not None:
         validate_name(args.run, "--run")
-    probe = load_experiment(args.config, resolve_env=False) if args.config else None
+    overrides = [*args.set, *([f"run.seed={args.seed}"] if args.seed is not None else [])]
+    if overrides and args.config is None:
+        raise ConfigError("up: --set and --seed need CONFIG (a resumed run keeps its own)")
+    probe = (
+        load_experiment(args.config, resolve_env=False, overrides=overrides)
+        if args.config
+        else None
+    )
     root = Path(args.runs_dir or (probe.run.dir if probe else "runs"))
     if args.run is not None and RunFolder(root, args.run).exists():
         folder = RunFolder(root, args.run)
         saved = folder.config.read_text()
-        if args.config and Path(args.config).read_text() != saved:
+        if probe is not None and probe.source != saved:
             raise ConfigError(
                 f"--run {args.run}: that run exists with another config "
                 f"({folder.config}); leave CONFIG out to resume it"
@@ -272,7 +279,7 @@ def resolve_run(args: argparse.Namespace) -> tuple[Experiment, RunFolder, bool]:
         return exp, folder, True
     if args.config is None:
         raise ConfigError(f"--run {args.run}: no run folder {root / args.run} to resume")
-    exp = load_experiment(args.config)
+    exp = load_experiment(args.config, overrides=overrides)
     folder = RunFolder(root, args.run or new_run_id(exp, root))
     folder.create(exp.source)
     return exp, folder, False
@@ -410,6 +417,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--grace-s", type=float, default=15.0, help="SIGTERM → SIGKILL wait")
     parser.add_argument("--no-view", action="store_true", help="plain progress lines")
     parser.add_argument("--log-level", default="INFO")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
+        help="override one setting of CONFIG (TOML value; repeatable); kept in the run folder",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=int, default=None, help="= --set run.seed=N")
     return Up(parser.parse_args(argv)).run()
 
 

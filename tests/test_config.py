@@ -54,3 +54,16 @@ def test_bad_toml_is_a_config_error(tmp_path):
         load_toml(p)
     with pytest.raises(ConfigError, match="does not exist"):
         load_toml(tmp_path / "missing.toml")
+
+
+def test_dump_toml_writes_what_tomllib_reads_back(tmp_path):
+    from hddpg.config import dump_toml
+
+    data = {
+        "run": {"id": "x", "seed": 3, "episodes": 5000},
+        "agent": {"algorithm": "hddpg", "meta_lr": 0.0025, "balanced": True, "hidden": [512, 256]},
+        "env": {"scenario": 'a "quoted" name'},
+    }
+    path = tmp_path / "x.toml"
+    path.write_text(dump_toml(data))
+    assert load_toml(path) == data

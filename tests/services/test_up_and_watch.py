@@ -9,6 +9,7 @@ import json
 import pytest
 from rich.console import Console
 
+from hddpg.config import load_toml
 from hddpg.errors import ConfigError
 from protocol.messages import EvalResult, Metrics
 from protocol.tap import TapItem
@@ -79,7 +80,7 @@ def test_watch_prints_one_line_per_message():
 
 
 def args(**kw) -> argparse.Namespace:
-    base = {"config": None, "run": None, "runs_dir": None}
+    base = {"config": None, "run": None, "runs_dir": None, "set": [], "seed": None}
     return argparse.Namespace(**{**base, **kw})
 
 
@@ -95,3 +96,17 @@ def test_a_run_is_resumed_only_with_its_own_config(tmp_path):
         resolve_run(args(run="missing", runs_dir=tmp_path))
     with pytest.raises(ConfigError, match="CONFIG"):
         resolve_run(args())
+
+
+def test_overrides_and_seed_are_written_into_the_run_folder_and_resumed_from_it(tmp_path):
+    new = args(config="configs/smoke.toml", runs_dir=tmp_path, run="s3", seed=3)
+    exp, folder, _ = resolve_run(argparse.Namespace(**{**vars(new), "set": ["sim.count=1"]}))
+    assert (exp.run.seed, exp.sim.count) == (3, 1)
+    saved = load_toml(folder.config)  # what the children read
+    assert (saved["run"]["seed"], saved["sim"]["count"]) == (3, 1)
+    resumed, _, was_resumed = resolve_run(args(run="s3", runs_dir=tmp_path))
+    assert was_resumed and (resumed.run.seed, resumed.sim.count) == (3, 1)
+    with pytest.raises(ConfigError, match="another config"):
+        resolve_run(args(config="configs/smoke.toml", run="s3", runs_dir=tmp_path, seed=4))
+    with pytest.raises(ConfigError, match="need CONFIG"):
+        resolve_run(args(run="s3", runs_dir=tmp_path, seed=4))
