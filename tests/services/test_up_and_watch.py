@@ -110,3 +110,29 @@ def test_overrides_and_seed_are_written_into_the_run_folder_and_resumed_from_it(
         resolve_run(args(config="configs/smoke.toml", run="s3", runs_dir=tmp_path, seed=4))
     with pytest.raises(ConfigError, match="need CONFIG"):
         resolve_run(args(run="s3", runs_dir=tmp_path, seed=4))
+
+
+SICK = {
+    "health.alive.conv1": 1.0, "health.alive.meta_fc1": 0.0,
+    "health.meta_q.q_spread": 2e-6, "health.meta_q.advantage_spread": 1e-6,
+    **{f"health.meta_q.choice_{g}": float(g == 2) for g in range(4)},
+}  # fmt: skip
+
+
+def test_the_view_and_watch_show_network_health_and_warn_of_a_dead_layer():
+    sick = Metrics("learner", "0", "r", 1.0, counters={"updates": 9}, gauges=SICK)
+    state = LiveState()
+    state.take(item(sick))
+    console = Console(record=True, width=160)
+    console.print(render(state, "run r"))
+    text = console.export_text()
+    assert "health alive: conv1 100% meta_fc1 0%" in text
+    assert "choices 0%/0%/100%/0%" in text
+    assert "WARNING: meta_fc1 dead (0% of units alive); meta_q blind" in text
+    line = format_message("hddpg/v1/r/metrics/learner/0", json.loads(sick.encode()))
+    assert "health alive: conv1 100%" in line and "WARNING: meta_fc1 dead" in line
+    healthy = {**SICK, "health.alive.meta_fc1": 0.5, "health.meta_q.advantage_spread": 0.2}
+    state.take(item(Metrics("learner", "0", "r", 2.0, gauges=healthy)))
+    console = Console(record=True, width=160)
+    console.print(render(state, "run r"))
+    assert "WARNING" not in console.export_text()
