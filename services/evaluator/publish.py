@@ -1,0 +1,71 @@
+"""Copy a finished run's small artefacts into the repository: ``docs/results/<run>/``.
+
+    python -m services.evaluator.publish RUN [--runs-dir runs] [--to docs/results]
+
+Copies what a reviewer needs and nothing large: ``config.toml``, ``run.json``,
+``eval.jsonl``, ``health.jsonl``, ``plots/learning_curves.png``, ``policies/*.json``
+(which tests the kept policies come from, not the weights) and every
+``heldout-*.json`` / ``.png``; ``health.jsonl`` thinned to ``HEALTH_ROWS`` evenly spaced
+rows (a run writes one every 10 s, ~1 MB an hour), and ``health.png`` drawn from all of
+it. Never checkpoints, replay or weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from hddpg.errors import ConfigError
+from services.evaluator.plots import plot_health, read_health_log
+from services.runs import RunFolder
+
+HEALTH_ROWS = 200
+
+
+def publish(folder: RunFolder, dest: Path) -> list[Path]:
+    """Copy the small artefacts of ``folder`` into ``dest``; the paths written."""
+    if not folder.config.is_file():
+        raise ConfigError(f"run {folder.run_id!r}: {folder.config} does not exist")
+    dest.mkdir(parents=True, exist_ok=True)
+    sources = [folder.config, folder.info, folder.eval_log, folder.health_log]
+    sources.append(folder.plots / "learning_curves.png")
+    sources += sorted(folder.policies.glob("*.json")) if folder.policies.is_dir() else []
+    sources += sorted(folder.path.glob("heldout-*.json")) + sorted(
+        folder.path.glob("heldout-*.png")
+    )
+    written = []
+    for src in sources:
+        if src.is_file():
+            name = f"policy-{src.name}" if src.parent == folder.policies else src.name
+            written.append(Path(shutil.copy2(src, dest / name)))
+    rows = read_health_log(folder.health_log)
+    if rows:
+        kept = [rows[round(i)] for i in np.linspace(0, len(rows) - 1, min(len(rows), HEALTH_ROWS))]
+        health = dest / "health.jsonl"
+        health.write_text("".join(json.dumps(r) + "\n" for r in kept))
+        written.append(health)
+        png = plot_health({folder.run_id: rows}, dest / "health.png", "network health")
+        if png is not None:
+            written.append(png)
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m services.evaluator.publish", description=__doc__)
+    p.add_argument("run")
+    p.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    p.add_argument("--to", type=Path, default=Path("docs/results"))
+    args = p.parse_args(argv)
+    for path in publish(RunFolder(args.runs_dir, args.run), args.to / args.run):
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    from hddpg.cli import run_entry
+
+    raise SystemExit(run_entry(main))
