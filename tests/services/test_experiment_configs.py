@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -111,7 +112,8 @@ def test_overrides_set_table_keys_in_toml_syntax_and_are_recorded_in_the_source(
         "gradient",
         3,
     )
-    assert "# overrides: agent.meta_l2=0" in exp.source
+    assert exp.source.startswith("# configs/default.toml with overrides: agent.meta_l2=0 ")
+    assert tomllib.loads(exp.source)["agent"]["l2_style"] == "gradient"  # the effective file
 
 
 @pytest.mark.parametrize("bad", ["agent", "agent.meta_l2", "=3", "agent.=1"])
