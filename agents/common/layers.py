@@ -124,6 +124,20 @@ def init_output(layer: nn.Linear, bound: float) -> None:
     nn.init.uniform_(layer.bias, -bound, bound)
 
 
+def he_init_(layers: Sequence[nn.Module]) -> None:
+    """He et al. (2015) fan-in initialisation for layers a ReLU follows: weights normal
+    with variance 2/fan_in, biases 0 — each layer keeps its input's signal variance.
+
+    Lillicrap's rule (uniform ±1/√fan_in for weights and biases, PyTorch's default) has a
+    sixth of that variance: through three convs and two FC layers the state's signal
+    shrinks ~90× against biases of the same ±1/√fan_in, so most units are on or off by
+    their bias alone — at initialisation only 10–30 % of h-DDPG's meta FC units were
+    positive for any probe state (docs/REPRODUCTION.md)."""
+    for layer in layers:
+        nn.init.kaiming_normal_(layer.weight, mode="fan_in", nonlinearity="relu")
+        nn.init.zeros_(layer.bias)
+
+
 class Mlp(nn.Module):
     """Fully connected layers with ReLU between them (none after the last)."""
 

@@ -56,6 +56,7 @@ class HDDPGConfig:
     shared_conv_lr: float | None = None
     meta_loss: Literal["mse", "huber"] = "mse"
     pixel_offset: float = 0.5
+    meta_init: Literal["lillicrap", "he"] = "lillicrap"
     tau: float = 0.001
     batch_size: int = 64
     balanced: bool = True
@@ -98,6 +99,12 @@ class HDDPGConfig:
         if self.shared_conv_lr is not None:
             checks.positive(self, "shared_conv_lr")
         checks.unit_interval(self, "pixel_offset")
+        checks.require(
+            self.meta_init in ("lillicrap", "he"),
+            "HDDPGConfig.meta_init",
+            "'lillicrap' or 'he'",
+            self.meta_init,
+        )
         checks.non_negative(self, "ou_sigma_init", "ou_sigma_min", "epsilon_anneal_steps")
         checks.unit_interval(self, "meta_gamma", "basic_gamma", "tau")
         checks.unit_interval(self, "epsilon_start", "epsilon_end")

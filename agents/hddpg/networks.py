@@ -29,6 +29,7 @@ from agents.common.layers import (
     SensorScale,
     flatten_maps,
     global_pool,
+    he_init_,
     image_to_float,
     original_cnn_layers,
     output_init,
@@ -69,6 +70,9 @@ class HDDPGActing(nn.Module):
             self.basic_mlpconv = None
             meta_in = basic_in = spec.sensor_dim
         self.meta_critic = Mlp(meta_in, config.meta_hidden, config.n_actors, init)
+        if config.meta_init == "he":  # the meta level: shared convs and the meta FC layers
+            convs = list(self.shared_conv.layers) if self.shared_conv is not None else []
+            he_init_([*convs, *self.meta_critic.layers[:-1]])
         self.actors = GroupedMlp(
             config.n_actors, basic_in, config.actor_hidden, config.action_dim, init
         )

@@ -23,7 +23,7 @@ from hddpg.errors import ConfigError
 from services.evaluator.plots import plot_health, read_health_log
 from services.runs import RunFolder
 
-HEALTH_ROWS = 200
+HEALTH_ROWS = 80
 
 
 def publish(folder: RunFolder, dest: Path) -> list[Path]:
