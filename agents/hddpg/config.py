@@ -11,7 +11,7 @@ from agents.common.spec import THESIS_ACTION_MAX
 
 @dataclass(frozen=True)
 class HDDPGConfig:
-    """Table 5-1: meta lr 0.0025, γ_m 0.99, basic lr 0.001, γ_b 0.9, actors lr 0.0001,
+    """Table 5-1: meta lr 0.0025 (ours 0.001, below), γ_m 0.99, basic lr 0.001, γ_b 0.9, actors lr 0.0001,
     l2 0.01, M 64, σ_init 0.12, σ_min 0.021, ε 1 → 0.1, S_max 50, E_max 5000, φ 0.001.
 
     The reward values of Table 5-1 (r_b = 1, meta reward 10) belong to the environment,
@@ -27,6 +27,11 @@ class HDDPGConfig:
     - ``pixel_offset = 0.5``: pixels in [−0.5, 0.5], not [0, 1]. With non-negative
       inputs every weight of a conv1 channel gets a gradient of the same sign, and
       Adam at the meta lr 0.0025 pushes whole channels dead within ~10 updates.
+    - ``meta_lr = 0.001`` (Table 5-1: 0.0025): with decoupled L2 and centred pixels the
+      meta critic still lost its second FC layer on one seed of four at 0.0025 (all 256
+      units dead by update 700, Q blind) and kept ~5 % of it on another; Adam moves each
+      weight by about one learning rate per step, and 0.001 kept 26–56 % alive on every
+      seed tried, learning as fast.
     - ``epsilon_anneal_steps = 20 000`` (our schedule; the thesis gives only 1 → 0.1):
       40 % of a 5 000-episode run's ~50 000 steps, where 100 000 assumed 50-step
       episodes and left ε at ~0.55 when the run ended.
@@ -42,7 +47,7 @@ class HDDPGConfig:
     basic_critic_hidden: tuple[int, ...] = (300, 300)
     basic_action_layer: int = 1
     actor_hidden: tuple[int, ...] = (200, 150)
-    meta_lr: float = 0.0025
+    meta_lr: float = 0.001
     meta_gamma: float = 0.99
     basic_lr: float = 0.001
     basic_gamma: float = 0.9

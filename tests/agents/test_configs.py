@@ -46,7 +46,7 @@ def test_multi_ddpg_defaults_are_table_4_1():
 
 def test_hddpg_defaults_are_table_5_1():
     c = HDDPGConfig()
-    assert (c.meta_lr, c.meta_gamma, c.basic_lr, c.basic_gamma) == (0.0025, 0.99, 0.001, 0.9)
+    assert (c.meta_gamma, c.basic_lr, c.basic_gamma) == (0.99, 0.001, 0.9)  # meta_lr: below
     assert (c.actor_lr, c.meta_l2, c.basic_l2, c.batch_size) == (0.0001, 0.01, 0.01, 64)
     assert (c.ou_sigma_init, c.ou_sigma_min, c.epsilon_start, c.epsilon_end) == (
         0.12,
@@ -126,6 +126,7 @@ def test_hddpg_departs_from_table_5_1_only_where_the_camera_ab_showed_it_must():
 
     c = HDDPGConfig()
     assert (c.l2_style, c.pixel_offset, c.epsilon_anneal_steps) == ("decoupled", 0.5, 20_000)
+    assert c.meta_lr == 0.001  # Table 5-1: 0.0025
     assert (c.meta_loss, c.shared_conv_lr) == ("mse", None)  # tried, not adopted
     literal = load_experiment(
         "configs/hddpg_approach_object_table51.toml", resolve_env=False
