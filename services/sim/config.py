@@ -34,6 +34,10 @@ class EnvConfig:
         compound, Table 5-1).
     stuck_steps: consecutive steps commanding motion without moving that count as stuck
         (§5.5; truncated without punishment); 0 turns the check off.
+    skills: compound envs: h-DDPG's four skill rewards — "skills4_58" (default) rewards
+        each skill at the speeds §5.8 reports for the thesis's learned skills (0.18-0.35
+        m/s straight, 15-40 °/s turning), "skills4" at any speed (the actors then
+        saturate at 1.1 m/s and ~245 °/s; docs/REPRODUCTION.md).
     seed: seed of the first ``reset()`` called without one.
     """
 
@@ -48,12 +52,15 @@ class EnvConfig:
     max_steps: int | None = None
     stuck_steps: int = 6
     seed: int | None = None
+    skills: str = "skills4_58"
 
     def __post_init__(self) -> None:
         if self.frame_stack is not None and not 1 <= self.frame_stack <= MAX_FRAME_STACK:
             raise ConfigError(
                 f"frame_stack: expected an integer in 1..{MAX_FRAME_STACK}, got {self.frame_stack}"
             )
+        if self.skills not in ("skills4", "skills4_58"):
+            raise ConfigError(f"skills: expected 'skills4_58' or 'skills4', got {self.skills!r}")
         if self.max_steps is not None and self.max_steps < 1:
             raise ConfigError(f"max_steps: expected a positive integer, got {self.max_steps}")
         if self.stuck_steps < 0:

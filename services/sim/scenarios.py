@@ -105,7 +105,7 @@ class CompoundEnv(P3ATEnv):
             )
 
     def _task_names(self) -> tuple[str, ...]:
-        return tasks.task_names("skills4", self.config.incompetent_actor)
+        return tasks.task_names(self.config.skills, self.config.incompetent_actor)
 
     def _compute_reward_vector(self, motion: tasks.Motion, event: str | None) -> np.ndarray:
         rewards = tasks.reward_vector(self.task_names, motion, self.np_random)

@@ -112,6 +112,26 @@ _TASK_LIST = [
     Task("reverse_right_slow", BACKWARD, (_S, _F), (-1.2, -0.6), "reverse-right under 25 °/s"),
     Task("reverse_right_fast", BACKWARD, (_F, INF), (-1.8, -0.2), "reverse-right over 25 °/s"),
 ]
+# h-DDPG's four skills at the speeds of §5.8: the thesis fixed DQN's actions at "the best
+# quality skills learned by our h-DDPG actors" — 0.2606 m/s straight, 27.69 °/s turning
+# ([-0.29, 0.89] also creeps forward at ~0.06 m/s). Rewarded only within these bands, a
+# skill cannot saturate at ±5 units (1.1 m/s, ~245 °/s: 0.55 m or ~120° per 0.5 s step,
+# coarser than the approach scenarios' success region of 0.35 m and ±30°).
+SKILL_MPS = (0.18, 0.35)
+SKILL_TURN_DPS = (15.0, 40.0)
+SKILL_CREEP_MPS = (-0.15, 0.15)
+_TASK_LIST += [
+    Task("forward_58", SKILL_MPS, STRAIGHT, (1.18, 1.18), "forward at 0.18-0.35 m/s (§5.8)"),
+    Task(
+        "backward_58", (-SKILL_MPS[1], -SKILL_MPS[0]), STRAIGHT, (-1.18, -1.18),
+        "backward at 0.18-0.35 m/s (§5.8)",
+    ),
+    Task("left_58", SKILL_CREEP_MPS, SKILL_TURN_DPS, (-0.29, 0.89), "turn left at 15-40 °/s"),
+    Task(
+        "right_58", SKILL_CREEP_MPS, (-SKILL_TURN_DPS[1], -SKILL_TURN_DPS[0]), (0.89, -0.29),
+        "turn right at 15-40 °/s",
+    ),
+]  # fmt: skip
 TASKS: dict[str, Task] = {t.name: t for t in _TASK_LIST}
 
 TASK_SETS: dict[str, tuple[str, ...]] = {
@@ -138,8 +158,10 @@ TASK_SETS: dict[str, tuple[str, ...]] = {
         "reverse_right_slow",
         "reverse_right_fast",
     ),
-    # h-DDPG's four basic skills (§5.5), in the order of info["rewards"] of compound envs
+    # h-DDPG's four basic skills (§5.5), in the order of info["rewards"] of compound envs:
+    # at any speed (the literal §5.5 names), or at the speeds of §5.8 (the default)
     "skills4": ("forward", "backward", "left", "right"),
+    "skills4_58": ("forward_58", "backward_58", "left_58", "right_58"),
 }
 
 SKILL_ACTIONS: dict[str, tuple[float, float]] = {

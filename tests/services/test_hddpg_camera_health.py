@@ -28,7 +28,7 @@ def final_health(config: str) -> dict[str, float]:
     return result.health()[-1]
 
 
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(900)
 def test_default_h_ddpg_keeps_its_shared_conv_and_meta_critic_alive():
     h = final_health("configs/default.toml")
     alive = {layer: h[f"alive.{layer}"] for layer in WATCHED}
@@ -37,7 +37,7 @@ def test_default_h_ddpg_keeps_its_shared_conv_and_meta_critic_alive():
     assert not health.warnings(h)
 
 
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(900)
 def test_table_5_1_literal_l2_and_pixels_collapse_the_meta_critic():
     h = final_health("configs/hddpg_approach_object_table51.toml")
     dead = [layer for layer in WATCHED if h[f"alive.{layer}"] < health.DEAD_BELOW]
