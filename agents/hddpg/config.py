@@ -11,8 +11,9 @@ from agents.common.spec import THESIS_ACTION_MAX
 
 @dataclass(frozen=True)
 class HDDPGConfig:
-    """Table 5-1: meta lr 0.0025 (ours 0.001, below), γ_m 0.99, basic lr 0.001, γ_b 0.9, actors lr 0.0001,
-    l2 0.01, M 64, σ_init 0.12, σ_min 0.021, ε 1 → 0.1, S_max 50, E_max 5000, φ 0.001.
+    """Table 5-1: meta lr 0.0025 (ours 0.001, below), γ_m 0.99, basic lr 0.001, γ_b 0.9,
+    actors lr 0.0001, l2 0.01, M 64, σ_init 0.12, σ_min 0.021, ε 1 → 0.1, S_max 50,
+    E_max 5000, φ 0.001.
 
     The reward values of Table 5-1 (r_b = 1, meta reward 10) belong to the environment,
     which writes them into ``rewards`` and ``meta_reward``; they are not learner settings.

@@ -127,8 +127,13 @@ def test_approach_means_near_and_facing_the_target():
 
 
 def test_compound_reward_vector_is_over_the_four_hddpg_skills(envs):
-    for env in envs.values():
+    for env in envs.values():  # at the speeds of §5.8 by default
+        assert env.unwrapped.task_names == ("forward_58", "backward_58", "left_58", "right_58")
+    env = make_env("ApproachObject", image=False, skills="skills4")
+    try:
         assert env.unwrapped.task_names == ("forward", "backward", "left", "right")
+    finally:
+        env.close()
 
 
 def test_the_scripted_reference_command_prints_its_success_table(capsys):

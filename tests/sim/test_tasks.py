@@ -45,7 +45,7 @@ def test_each_of_the_12_tasks_is_rewarded_by_exactly_its_own_motion(basic12_env,
     assert others.sum() == 0
 
 
-@pytest.mark.parametrize("task_set", ["basic3", "basic6", "skills4"])
+@pytest.mark.parametrize("task_set", ["basic3", "basic6", "skills4", "skills4_58"])
 def test_the_smaller_sets_reward_exactly_their_own_motions(ideal_runs, task_set):
     names = TASK_SETS[task_set]
     for own, name in enumerate(names):
@@ -87,6 +87,27 @@ def test_12_task_thresholds_are_the_thesis_ones(speed, yaw, achieved):
     names = TASK_SETS["basic12"]
     got = reward_vector(names, Motion(speed, yaw), RNG)
     assert {n for n, r in zip(names, got, strict=True) if r == 1.0} == achieved
+
+
+@pytest.mark.parametrize(
+    ("speed", "yaw", "rewarded"),
+    [
+        (0.26, 0.0, "forward_58"),  # [1.18, 1.18], §5.8
+        (-0.26, 0.0, "backward_58"),
+        (0.064, 26.9, "left_58"),  # [-0.29, 0.89] as the calibrated robot drives it
+        (0.063, -26.6, "right_58"),
+        (1.10, 0.1, None),  # [5, 5]: the saturated forward skill earns nothing
+        (0.036, 245.0, None),  # [-5, 5]: nor does the saturated turn
+        (0.10, 0.0, None),  # too slow to count as the skill
+        (0.30, 30.0, None),  # an arc is neither
+    ],
+)
+def test_the_58_skills_reward_the_speeds_of_section_5_8_only(speed, yaw, rewarded):
+    names = TASK_SETS["skills4_58"]
+    got = reward_vector(names, Motion(speed, yaw), RNG)
+    assert [n for n, r in zip(names, got, strict=True) if r == 1.0] == (
+        [rewarded] if rewarded else []
+    )
 
 
 def test_turning_on_the_spot_is_a_left_or_right_skill_not_forward():
