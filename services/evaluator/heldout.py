@@ -9,6 +9,8 @@ exploration, and reports what a reviewer needs to trust it:
 - success rate with its Wilson 95 % interval,
 - mean episode reward ± std, mean steps,
 - events by kind (success / crash / tipped / stuck / time_limit);
+- for h-DDPG, what each skill does alone: its mean action and the speed and yaw rate it
+  drives (``skill_motions``);
 
 as JSON (``runs/<run>/heldout-<which>.json``, or ``--out``) and a picture of the first
 ``--pictures`` trajectories (``.png`` beside it).
@@ -124,6 +126,52 @@ def run_heldout(
     }
 
 
+def skill_motions(
+    exp: Any, weights: dict[str, np.ndarray], *, episodes: int = 3, steps: int = 8
+) -> dict[str, dict[str, Any]]:
+    """What each actor does when forced to act alone, without noise: its mean action
+    (thesis units) and the motion it produces (speed m/s, yaw rate °/s) — a skill that
+    saturates at ±5 units shows here (1.1 m/s, ~245 °/s)."""
+    from agents.registry import algorithm
+    from services.runtime import derive_seed
+    from services.sim import tasks
+    from services.sim.physics import CONTROL_PERIOD_S
+    from services.sim.registry import make_env
+    from services.sim.robot import Pose2D
+    from services.sim.units import thesis_to_env
+
+    policy = algorithm(exp.agent.algorithm).policy_cls(
+        exp.agent.config, exp.spec.obs_spec, device="cpu"
+    )
+    policy.load_weights(weights)
+    env = make_env(exp.env.scenario, exp.env.config)
+    out = {}
+    try:
+        for g, name in enumerate(env.unwrapped.task_names[: policy.n_actors]):
+            actions, motions = [], []
+            for j in range(episodes):
+                obs, info = env.reset(seed=derive_seed(exp.run.seed, "skills", j))
+                policy.begin_episode()
+                for _ in range(steps):
+                    before = Pose2D(*info["pose"])
+                    d = policy.act(obs, explore=False, actor=g)
+                    obs, _, terminated, truncated, info = env.step(thesis_to_env(d.action))
+                    actions.append(d.action)
+                    m = tasks.measure_motion(before, Pose2D(*info["pose"]), CONTROL_PERIOD_S)
+                    motions.append((m.speed_mps, m.yaw_rate_dps))
+                    if terminated or truncated:
+                        break
+            a, m = np.mean(actions, axis=0), np.mean(motions, axis=0)
+            out[name] = {
+                "action_mean": [round(float(x), 3) for x in a],
+                "speed_mps": round(float(m[0]), 3),
+                "yaw_rate_dps": round(float(m[1]), 1),
+            }
+    finally:
+        env.close()
+    return out
+
+
 def trajectories_figure(
     exp: Any, trajectories: list[dict[str, Any]], title: str, path: Path
 ) -> None:
@@ -195,6 +243,8 @@ def main(argv: list[str] | None = None) -> int:
 
         res = run_heldout(exp, weights, args.episodes, keep_poses=args.pictures, progress=progress)
     trajectories = res.pop("_trajectories")
+    if exp.agent.algorithm == "hddpg":
+        res["skills"] = skill_motions(exp, weights)
     out = args.out or folder.path / f"heldout-{which}.json"
     report = {
         "run": args.run,
@@ -216,6 +266,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.episodes} episodes, reward {res['reward_mean']:.2f} ± {res['reward_std']:.2f}, "
         f"steps {res['steps_mean']:.1f}, events {res['events']}"
     )
+    for name, sk in res.get("skills", {}).items():
+        print(
+            f"  skill {name}: action {sk['action_mean']}, {sk['speed_mps']:.2f} m/s, "
+            f"{sk['yaw_rate_dps']:.1f} °/s"
+        )
     print(f"wrote {out}")
     if trajectories:
         png = out.with_suffix(".png")
