@@ -55,7 +55,7 @@ def test_crash_in_a_compound_scenario_punishes_the_meta_critic_only(approach, dr
     assert last["event"] == "crash"
     assert last["reward"] == last["meta_reward"] == approach.config.meta_punishment == -5.0
     assert set(last["rewards"].tolist()) <= {0.0, 1.0}  # basic critic not punished
-    assert last["rewards"][approach.task_names.index("forward")] == 1.0
+    assert last["rewards"][approach.task_names.index("forward_58")] == 1.0
 
 
 def _shove_sideways(env, roll_rate_rad_s: float = 8.0) -> None:
