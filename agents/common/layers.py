@@ -184,9 +184,10 @@ class ActionCritic(nn.Module):
         init_output(self.out, out_init)
         self.action_layer, self.action_dim = action_layer, action_dim
 
-    def hidden(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """Last hidden activation, shape ``(*action.shape[:-1], H)``."""
-        x = features
+    def hidden_layers(self, features: torch.Tensor, action: torch.Tensor) -> list[torch.Tensor]:
+        """Every hidden layer's activation (after its ReLU), first to last; the layers from
+        the action-entry one on have shape ``(*action.shape[:-1], H)``."""
+        x, out = features, []
         for i, layer in enumerate(self.layers):
             if i == self.action_layer:
                 w_state = layer.weight[:, : layer.in_features - self.action_dim]
@@ -195,7 +196,12 @@ class ActionCritic(nn.Module):
             else:
                 x = layer(x)
             x = F.relu_(x)
-        return x
+            out.append(x)
+        return out
+
+    def hidden(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Last hidden activation, shape ``(*action.shape[:-1], H)``."""
+        return self.hidden_layers(features, action)[-1]
 
     def forward(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.out(self.hidden(features, action))

@@ -192,15 +192,10 @@ class HDDPGLearner(LearnerBase):
             maps = a.shared_maps(tb.image)
             q_meta = a.meta_q(maps, tb.sensors)
             features = a.basic_features(maps, tb.sensors)
-            x = features
-            for i, layer in enumerate(critic.layers):
-                if i == critic.action_layer:
-                    break
-                x = torch.relu(layer(x))
-                probe_relus.record(f"basic_fc{i + 1}", x)
-            hidden = critic.hidden(features, tb.action / self.config.action_max)
-            probe_relus.record(f"basic_fc{len(critic.layers)}", hidden)
-            q_basic = critic.out(hidden)
+            hidden = critic.hidden_layers(features, tb.action / self.config.action_max)
+            for i, h in enumerate(hidden):
+                probe_relus.record(f"basic_fc{i + 1}", h)
+            q_basic = critic.out(hidden[-1])
         q = {"meta_q": health.q_health(q_meta), "basic_q": health.q_health(q_basic)}
         norms = {name: o.norms for name, o in self.owners.items() if o.norms}
         for o in self.owners.values():

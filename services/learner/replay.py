@@ -300,22 +300,14 @@ class Replay:
 
         ``rng`` draws it from another generator than the replay's own (a health probe
         must not change the training batches that follow)."""
-        own = self.rng
-        if rng is not None:
-            self.rng = rng
-        try:
-            return self._sample(batch_size)
-        finally:
-            self.rng = own
-
-    def _sample(self, batch_size: int) -> Batch:
-        idx = self._draw(batch_size)
+        rng = self.rng if rng is None else rng
+        idx = self._draw(batch_size, rng)
         if self.k:
             stale = self.oldest_frame[idx] < self.frames_written - self.frame_capacity
             for _ in range(8):  # frames overwritten under a transition not yet evicted (rare)
                 if not stale.any():
                     break
-                idx[stale] = self._redraw(idx[stale])
+                idx[stale] = self._redraw(idx[stale], rng)
                 stale = self.oldest_frame[idx] < self.frames_written - self.frame_capacity
             idx = idx[~stale]
             stack = self.stack_slots[idx]
@@ -336,20 +328,18 @@ class Replay:
             truncated=self.truncated[idx],
         )
 
-    def _draw(self, batch_size: int) -> np.ndarray:
+    def _draw(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
         if self.index is None:
             tail = self.cursor - self.size
-            return (tail + self.rng.integers(0, self.size, size=batch_size)) % self.capacity
-        counts = balanced_counts(batch_size, self.n_actors, self.rng)
-        return np.concatenate(
-            [self.index.draw(g, int(k), self.rng) for g, k in enumerate(counts) if k]
-        )
+            return (tail + rng.integers(0, self.size, size=batch_size)) % self.capacity
+        counts = balanced_counts(batch_size, self.n_actors, rng)
+        return np.concatenate([self.index.draw(g, int(k), rng) for g, k in enumerate(counts) if k])
 
-    def _redraw(self, idx: np.ndarray) -> np.ndarray:
+    def _redraw(self, idx: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         if self.index is None:
-            return self._draw(len(idx))
+            return self._draw(len(idx), rng)
         return np.asarray(
-            [self.index.draw(int(self.actor[i]), 1, self.rng)[0] for i in idx], dtype=np.int64
+            [self.index.draw(int(self.actor[i]), 1, rng)[0] for i in idx], dtype=np.int64
         )
 
     # -- checkpoints -------------------------------------------------------------------

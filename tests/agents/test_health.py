@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from conftest import random_batch
 
 from agents.common import health
 from agents.common.spec import ObsSpec
@@ -15,9 +14,9 @@ from agents.hddpg.learning import HDDPGLearner
 SPEC = ObsSpec(frame_stack=4, image=True, sensor_dim=6)
 
 
-@pytest.fixture(scope="module")
-def probe():
-    return random_batch(SPEC, 4, 64, np.random.default_rng(0))
+@pytest.fixture
+def probe(make_batch):
+    return make_batch(SPEC, 4, 64, np.random.default_rng(0))
 
 
 def fresh_learner() -> HDDPGLearner:
