@@ -70,6 +70,18 @@ def checkpoint_weights(folder: RunFolder, exp: Any, sequence: int) -> dict[str, 
     return learner.export_weights()
 
 
+def _policy_and_env(exp: Any, weights: dict[str, np.ndarray]) -> tuple[Any, Any]:
+    """The experiment's policy on ``weights`` and a fresh env of its scenario."""
+    from agents.registry import algorithm
+    from services.sim.registry import make_env
+
+    policy = algorithm(exp.agent.algorithm).policy_cls(
+        exp.agent.config, exp.spec.obs_spec, device="cpu"
+    )
+    policy.load_weights(weights)
+    return policy, make_env(exp.env.scenario, exp.env.config)
+
+
 def run_heldout(
     exp: Any,
     weights: dict[str, np.ndarray],
@@ -79,35 +91,23 @@ def run_heldout(
     keep_poses: int = 0,
     progress: Any = None,
 ) -> dict[str, Any]:
-    """``episodes`` noise-free compound episodes; the figures, and the first poses."""
-    from agents.registry import algorithm
+    """``episodes`` noise-free compound episodes, run as the evaluator runs its tests
+    (``testing.run_episode``); the figures, and the poses of the first ``keep_poses``."""
+    from services.evaluator.testing import run_episode
     from services.runtime import derive_seed
-    from services.sim.registry import make_env
-    from services.sim.units import thesis_to_env
 
-    policy = algorithm(exp.agent.algorithm).policy_cls(
-        exp.agent.config, exp.spec.obs_spec, device="cpu"
-    )
-    policy.load_weights(weights)
-    env = make_env(exp.env.scenario, exp.env.config)
+    policy, env = _policy_and_env(exp, weights)
     rewards, steps, events, trajectories = [], [], Counter(), []
     try:
         for j in range(episodes):
-            obs, info = env.reset(seed=derive_seed(exp.run.seed, seed_word, j))
-            policy.begin_episode()
-            poses, total, n = [info["pose"].copy()], 0.0, 0
-            while True:
-                d = policy.act(obs, explore=False)
-                obs, r, terminated, truncated, info = env.step(thesis_to_env(d.action))
-                total, n = total + float(r), n + 1
-                poses.append(info["pose"].copy())
-                if terminated or truncated:
-                    break
-            rewards.append(total)
-            steps.append(n)
-            events[str(info["event"])] += 1
-            if j < keep_poses:
-                trajectories.append({"poses": np.asarray(poses), "event": info["event"]})
+            poses: list[np.ndarray] | None = [] if j < keep_poses else None
+            seed = derive_seed(exp.run.seed, seed_word, j)
+            ep = run_episode(env, policy, seed=seed, poses=poses)
+            rewards.append(ep.reward)
+            steps.append(ep.steps)
+            events[str(ep.event)] += 1
+            if poses is not None:
+                trajectories.append({"poses": np.asarray(poses), "event": ep.event})
             if progress is not None:
                 progress(j + 1, events["success"])
     finally:
@@ -132,19 +132,13 @@ def skill_motions(
     """What each actor does when forced to act alone, without noise: its mean action
     (thesis units) and the motion it produces (speed m/s, yaw rate °/s) — a skill that
     saturates at ±5 units shows here (1.1 m/s, ~245 °/s)."""
-    from agents.registry import algorithm
     from services.runtime import derive_seed
     from services.sim import tasks
     from services.sim.physics import CONTROL_PERIOD_S
-    from services.sim.registry import make_env
     from services.sim.robot import Pose2D
     from services.sim.units import thesis_to_env
 
-    policy = algorithm(exp.agent.algorithm).policy_cls(
-        exp.agent.config, exp.spec.obs_spec, device="cpu"
-    )
-    policy.load_weights(weights)
-    env = make_env(exp.env.scenario, exp.env.config)
+    policy, env = _policy_and_env(exp, weights)
     out = {}
     try:
         for g, name in enumerate(env.unwrapped.task_names[: policy.n_actors]):

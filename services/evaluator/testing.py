@@ -61,9 +61,13 @@ def run_episode(
     actor: int | None = None,
     task: int | None = None,
     stop: Callable[[], bool] = lambda: False,
+    poses: list[np.ndarray] | None = None,
 ) -> Episode:
-    """One noise-free episode from the pose ``seed`` draws; ``actor`` forces an actor."""
-    obs, _ = env.reset(seed=seed)
+    """One noise-free episode from the pose ``seed`` draws; ``actor`` forces an actor;
+    ``poses``, when given, receives the start pose and the pose after every step."""
+    obs, info = env.reset(seed=seed)
+    if poses is not None:
+        poses.append(info["pose"].copy())
     policy.begin_episode()
     total, task_total, steps, event = 0.0, 0.0, 0, None
     while True:
@@ -71,6 +75,8 @@ def run_episode(
             raise StoppedError
         decision = policy.act(obs, explore=False, actor=actor)
         obs, reward, terminated, truncated, info = env.step(thesis_to_env(decision.action))
+        if poses is not None:
+            poses.append(info["pose"].copy())
         steps += 1
         total += float(reward)
         if task is not None:
