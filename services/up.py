@@ -208,17 +208,8 @@ def render(state: LiveState, header: str) -> Any:
     lines = [test_line(state.evals[kind]) for kind in ("basic", "compound") if kind in state.evals]
     alive = "alive: " + (", ".join(sorted(state.alive)) or "-")
     return Group(
-        header, learner, losses, *health_lines(g), sims, *(lines or ["no test yet"]), alive
+        header, learner, losses, *health.lines(g), sims, *(lines or ["no test yet"]), alive
     )
-
-
-def health_lines(gauges: dict[str, Any]) -> list[str]:
-    """The learner's network health (``health.*`` gauges): one line, plus a warning line."""
-    line = health.summary(gauges, "health.")
-    if line is None:
-        return []
-    warnings = health.prefixed_warnings(gauges, "health.")
-    return [f"health {line}", *([f"WARNING: {'; '.join(warnings)}"] if warnings else [])]
 
 
 def test_line(e: dict[str, Any]) -> str:

@@ -36,14 +36,8 @@ def format_message(key: str, obj: dict[str, Any], *, width: int = 12) -> str:
         hidden = ("rejected", "events.", "health.")
         shown = [(k, v) for k, v in values.items() if not k.startswith(hidden)]
         parts += [f"{k}={_short(v)}" for k, v in shown[: width * 2]]
-        gauges = obj.get("gauges", {})
-        line = health.summary(gauges, "health.")
-        if line is not None:
-            parts.append(f"\n  health {line}")
-            warnings = health.prefixed_warnings(gauges, "health.")
-            if warnings:
-                parts.append(f"\n  WARNING: {'; '.join(warnings)}")
-        return "  ".join(parts)
+        extra = "".join(f"\n  {line}" for line in health.lines(obj.get("gauges", {})))
+        return "  ".join(parts) + extra
     if schema.endswith(".EvalResult"):
         head = f"{run} eval/{obj.get('evaluator')} {obj.get('kind')} @ episode "
         head += f"{obj.get('global_episode')} (weights v{obj.get('weights_version')})"

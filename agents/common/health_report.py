@@ -31,23 +31,22 @@ def summary(values: Mapping[str, float], prefix: str = "") -> str | None:
     if not alive:
         return None
     parts = [" ".join(f"{name} {v:.0%}" for name, v in alive.items())]
-    for critic in ("meta_q", "q"):
-        spread = values.get(f"{prefix}{critic}.advantage_spread")
-        if spread is None:
-            continue
-        choices = [
-            values[f"{prefix}{critic}.choice_{g}"]
-            for g in range(64)
-            if f"{prefix}{critic}.choice_{g}" in values
-        ]
+    meta = f"{prefix}meta_q."
+    spread = values.get(f"{meta}advantage_spread")
+    if spread is not None:
+        choices = [v for k, v in values.items() if k.startswith(f"{meta}choice_")]
         parts.append(
-            f"{critic} spread {values.get(f'{prefix}{critic}.q_spread', 0.0):.3g} "
-            f"adv {spread:.3g} choices {'/'.join(f'{c:.0%}' for c in choices)}"
+            f"meta_q spread {values.get(f'{meta}q_spread', 0.0):.3g} adv {spread:.3g} "
+            f"choices {'/'.join(f'{c:.0%}' for c in choices)}"
         )
-        break
     return "alive: " + " | ".join(parts)
 
 
-def prefixed_warnings(values: Mapping[str, float], prefix: str) -> list[str]:
-    """``warnings`` of the keys that start with ``prefix`` (metrics gauges ``health.*``)."""
-    return warnings({k[len(prefix) :]: v for k, v in values.items() if k.startswith(prefix)})
+def lines(gauges: Mapping[str, float], prefix: str = "health.") -> list[str]:
+    """What a live view shows of the learner's health gauges: one line, and a WARNING line
+    naming dead layers and blind critics; [] before the first measurement."""
+    line = summary(gauges, prefix)
+    if line is None:
+        return []
+    found = warnings({k[len(prefix) :]: v for k, v in gauges.items() if k.startswith(prefix)})
+    return [f"health {line}", *([f"WARNING: {'; '.join(found)}"] if found else [])]
