@@ -33,6 +33,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "services.evaluator.heldout",
         "held-out test of a run's saved policy: success with a Wilson 95 % interval",
     ),
+    "report": (
+        "services.evaluator.report",
+        "Table 5-2 and its figures, rebuilt from the committed results",
+    ),
     "params": ("agents.params", "print the parameter-count table against the thesis's figures"),
     "up": ("services.up", "run an experiment: router, learner, simulators, evaluator, live view"),
     "watch": ("services.watch", "print a run's metrics and evaluation results as they arrive"),

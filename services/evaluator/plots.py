@@ -39,41 +39,13 @@ def plot_learning_curves(results: list[dict[str, Any]], out: Path, title: str = 
     if not panels:
         return None
     fig, axes = plt.subplots(len(panels), 1, figsize=(8, 3.6 * len(panels)), squeeze=False)
-    row = 0
     if basic:
-        ax = axes[row][0]
-        row += 1
-        x = [r["global_episode"] for r in basic]
-        names = _task_names(basic[-1])
-        for g, name in enumerate(names):
-            y = [r["actor_reward_per_action"][g] for r in basic]
-            # actors that learn alike draw the same curve: a marker and dash of their own
-            # keep each visible where the curves coincide
-            ax.plot(x, y, marker=_MARKERS[g % len(_MARKERS)], ms=4, label=name,
-                    linestyle=_DASHES[g % len(_DASHES)], alpha=0.85)  # fmt: skip
-        ax.set_ylabel("reward per action")
-        ax.set_title("basic skills (each actor on its task, 10 test episodes)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, ncol=min(4, len(names)))
+        draw_skills(axes[0][0], basic)
+        axes[0][0].set_title("basic skills (each actor on its task, 10 test episodes)")
     if compound:
-        ax = axes[row][0]
-        x = [r["global_episode"] for r in compound]
-        width = max(1.0, 0.6 * (min(_gaps(x)) if len(x) > 1 else 10.0))
-        ax.bar(x, [r["success_rate"] for r in compound], width=width, color="tab:green", alpha=0.4)
-        ax.set_ylim(0, 1.05)
-        ax.set_ylabel("success rate (bars)")
-        ax2 = ax.twinx()
-        mean = [r["reward_mean"] for r in compound]
-        std = [r["reward_std"] for r in compound]
-        ax2.plot(x, mean, color="tab:blue", marker="o", ms=3)
-        ax2.fill_between(
-            x, [m - s for m, s in zip(mean, std, strict=True)],
-            [m + s for m, s in zip(mean, std, strict=True)], color="tab:blue", alpha=0.15,
-        )  # fmt: skip
-        ax2.set_ylabel("mean reward ± std (line)")
-        scenario = compound[-1].get("scenario") or "compound task"
-        ax.set_title(f"{scenario} (10 test episodes)")
-        ax.grid(alpha=0.3)
+        ax = axes[-1][0]
+        draw_compound(ax, compound)
+        ax.set_title(f"{compound[-1].get('scenario') or 'compound task'} (10 test episodes)")
     axes[-1][0].set_xlabel("global training episode")
     if title:
         fig.suptitle(title)
@@ -86,7 +58,41 @@ def plot_learning_curves(results: list[dict[str, Any]], out: Path, title: str = 
     return out
 
 
-def _task_names(result: dict[str, Any]) -> list[str]:
+def draw_skills(ax: Any, basic: list[dict[str, Any]], legend_columns: int = 4) -> None:
+    """Each actor's reward per action on its own task against global episode (Fig 4.3/5.3)."""
+    x = [r["global_episode"] for r in basic]
+    names = task_names(basic[-1])
+    for g, name in enumerate(names):
+        y = [r["actor_reward_per_action"][g] for r in basic]
+        # actors that learn alike draw the same curve: a marker and dash of their own
+        # keep each visible where the curves coincide
+        ax.plot(x, y, marker=_MARKERS[g % len(_MARKERS)], ms=4, label=name,
+                linestyle=_DASHES[g % len(_DASHES)], alpha=0.85)  # fmt: skip
+    ax.set_ylabel("reward per action")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=min(legend_columns, len(names)))
+
+
+def draw_compound(ax: Any, compound: list[dict[str, Any]]) -> None:
+    """Success rate as bars and mean reward ± std as a line with a band (Fig 5.5)."""
+    x = [r["global_episode"] for r in compound]
+    width = max(1.0, 0.6 * (min(_gaps(x)) if len(x) > 1 else 10.0))
+    ax.bar(x, [r["success_rate"] for r in compound], width=width, color="tab:green", alpha=0.4)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("success rate (bars)")
+    ax2 = ax.twinx()
+    mean = [r["reward_mean"] for r in compound]
+    std = [r["reward_std"] for r in compound]
+    ax2.plot(x, mean, color="tab:blue", marker="o", ms=3)
+    ax2.fill_between(
+        x, [m - s for m, s in zip(mean, std, strict=True)],
+        [m + s for m, s in zip(mean, std, strict=True)], color="tab:blue", alpha=0.15,
+    )  # fmt: skip
+    ax2.set_ylabel("mean reward ± std (line)")
+    ax.grid(alpha=0.3)
+
+
+def task_names(result: dict[str, Any]) -> list[str]:
     n = len(result["actor_reward_per_action"])
     suffix = ".reward_per_action"
     names = [k.removesuffix(suffix) for k in result.get("details", {}) if k.endswith(suffix)]

@@ -1,0 +1,283 @@
+"""Table 5-2 and its figures, regenerated from committed results.
+
+    hddpg report [docs/results] [--cells docs/results/cells.toml] [--out docs]
+
+Reads each run folder that ``python -m services.evaluator.publish`` wrote
+(``config.toml``, ``eval.jsonl``, ``heldout-best.json``) and the curated list of which
+runs are which cell's seeds (``cells.toml``: A/B runs and runs of superseded defaults
+are published too, but are not cells), then writes:
+
+- ``<out>/TABLE_5_2.md``: the thesis's Table 5-2 beside ours in its own form (best
+  10-episode test: reward ± std, success) and in a stricter one (the best policy's
+  100-episode held-out test with a Wilson 95 % interval, mean steps, events; the episode
+  at which a test first reached 80 %), one row per seed and a verdict per cell;
+- ``<out>/img/report_<scenario>.png``: per scenario, compound success against episode
+  for every algorithm and seed (the comparison), and h-DDPG's actors' skill curves
+  (Fig 5.3) and compound success bars with the reward line and std band (Fig 5.5).
+
+Nothing here trains or tests: every number comes from the files, so the table and the
+figures can be checked against them and rebuilt by anyone from a clone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+from hddpg.errors import ConfigError
+from services.evaluator.heldout import wilson_interval
+from services.evaluator.plots import draw_compound, draw_skills, read_eval_log
+
+SCENARIOS = ("ApproachObject", "ApproachTarget", "DoorwayEscape")
+ALGORITHMS = ("dqn", "ddpg", "hddpg")
+LABELS = {"dqn": "DQN (4 fixed skills)", "ddpg": "DDPG (compound reward)", "hddpg": "h-DDPG"}
+FIRST_SUCCESS = 0.8
+THESIS_EPISODES = 10  # each Table 5-2 figure is one 10-episode test
+
+# Thesis Table 5-2 (§5.8): best performance over 10 test episodes, random start poses.
+# (reward mean, reward std, success rate)
+THESIS: dict[tuple[str, str], tuple[float, float, float]] = {
+    ("dqn", "ApproachObject"): (5.34, 5.17, 0.8),
+    ("dqn", "ApproachTarget"): (3.91, 5.78, 0.7),
+    ("dqn", "DoorwayEscape"): (2.03, 5.38, 0.5),
+    ("ddpg", "ApproachObject"): (-0.97, 6.21, 0.3),
+    ("ddpg", "ApproachTarget"): (-3.45, 4.05, 0.1),
+    ("ddpg", "DoorwayEscape"): (-4.03, 3.80, 0.1),
+    ("hddpg", "ApproachObject"): (9.88, 0.74, 1.0),
+    ("hddpg", "ApproachTarget"): (8.86, 0.90, 1.0),
+    ("hddpg", "DoorwayEscape"): (7.73, 2.01, 0.9),
+}
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What one published run shows: its best test, when it first passed 80 %, held-out."""
+
+    run: str
+    algorithm: str
+    scenario: str
+    seed: int
+    episodes: int  # the last tested global episode
+    best: dict[str, Any] | None  # the best compound test (success, then reward)
+    first_80: int | None  # global episode of the first test at >= 80 % success
+    heldout: dict[str, Any] | None  # heldout-best.json
+    compound: list[dict[str, Any]] = field(repr=False, default_factory=list)
+    basic: list[dict[str, Any]] = field(repr=False, default_factory=list)
+
+
+def summarise(folder: Path) -> RunSummary:
+    """Read one ``docs/results/<run>/`` folder."""
+    config_path = folder / "config.toml"
+    if not config_path.is_file():
+        raise ConfigError(f"report: {config_path} does not exist (publish the run first)")
+    config = tomllib.loads(config_path.read_text())
+    results = read_eval_log(folder / "eval.jsonl")
+    compound = [r for r in results if r.get("kind") == "compound"]
+    basic = [r for r in results if r.get("kind") == "basic"]
+    best = max(compound, key=lambda r: (r["success_rate"], r["reward_mean"]), default=None)
+    first = next((r for r in compound if r["success_rate"] >= FIRST_SUCCESS), None)
+    heldout_path = folder / "heldout-best.json"
+    return RunSummary(
+        run=folder.name,
+        algorithm=config["agent"]["algorithm"],
+        scenario=config["env"]["scenario"],
+        seed=int(config.get("run", {}).get("seed", 0)),
+        episodes=max((r["global_episode"] for r in results), default=0),
+        best=best,
+        first_80=None if first is None else first["global_episode"],
+        heldout=json.loads(heldout_path.read_text()) if heldout_path.is_file() else None,
+        compound=compound,
+        basic=basic,
+    )
+
+
+def read_cells(path: Path) -> dict[tuple[str, str], list[str]]:
+    """``cells.toml``: ``[<algorithm>] <Scenario> = ["run", ...]`` — each cell's seeds."""
+    if not path.is_file():
+        raise ConfigError(f"report: no cell list {path}")
+    raw = tomllib.loads(path.read_text())
+    cells: dict[tuple[str, str], list[str]] = {}
+    for algorithm, scenarios in raw.items():
+        if algorithm not in ALGORITHMS or not isinstance(scenarios, dict):
+            raise ConfigError(f"{path}: [{algorithm}] is not one of {', '.join(ALGORITHMS)}")
+        for scenario, runs in scenarios.items():
+            if scenario not in SCENARIOS:
+                raise ConfigError(f"{path}: {algorithm}.{scenario} is not a Table 5-2 scenario")
+            if not isinstance(runs, list) or not all(isinstance(r, str) for r in runs):
+                raise ConfigError(f"{path}: {algorithm}.{scenario} must be a list of run ids")
+            cells[(algorithm, scenario)] = runs
+    return cells
+
+
+def verdict(ours: tuple[float, float], thesis_success: float) -> str:
+    """Ours within, above or below the thesis: the thesis's success comes from one
+    10-episode test, so it carries its own Wilson 95 % interval (10/10 → 72–100 %);
+    ``ours`` is our interval. Overlapping intervals are "within"."""
+    low, high = wilson_interval(round(thesis_success * THESIS_EPISODES), THESIS_EPISODES)
+    if ours[1] < low:
+        return "below"
+    return "above" if ours[0] > high else "within"
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.0f} %"
+
+
+def _best_cell(s: RunSummary) -> str:
+    if s.best is None:
+        return "no test"
+    b = s.best
+    return (
+        f"{b['reward_mean']:.2f} ± {b['reward_std']:.2f}, {_pct(b['success_rate'])}"
+        f" (ep. {b['global_episode']})"
+    )
+
+
+def _heldout_cell(s: RunSummary) -> str:
+    h = s.heldout
+    if h is None:
+        return "not run"
+    low, high = h["success_wilson95"]
+    events = ", ".join(f"{n} {k}" for k, n in sorted(h["events"].items(), key=lambda kv: -kv[1]))
+    return (
+        f"**{_pct(h['success_rate'])}** [{100 * low:.0f}, {100 * high:.0f}], "
+        f"{h['reward_mean']:.2f} ± {h['reward_std']:.2f}, {h['steps_mean']:.1f} steps; {events}"
+    )
+
+
+def table_markdown(summaries: dict[tuple[str, str], list[RunSummary]]) -> str:
+    """Table 5-2, thesis beside ours, one row per seed; cells without runs say so."""
+    lines = [
+        "| scenario | algorithm | thesis (best 10-ep test) | run (seed) | episodes | "
+        "ours: best 10-ep test | first test ≥ 80 % | ours: held-out, best policy "
+        "(100 episodes, Wilson 95 %) | vs thesis |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for scenario in SCENARIOS:
+        for algorithm in ALGORITHMS:
+            mean, std, success = THESIS[(algorithm, scenario)]
+            thesis = f"{mean:.2f} ± {std:.2f}, {_pct(success)}"
+            runs = summaries.get((algorithm, scenario), [])
+            if not runs:
+                lines.append(
+                    f"| {scenario} | {LABELS[algorithm]} | {thesis} | not run yet | | | | | |"
+                )
+                continue
+            for s in runs:
+                h = s.heldout
+                if h is not None:
+                    ours = tuple(h["success_wilson95"])
+                else:  # no held-out test: the best 10-episode test's own interval
+                    k = round((s.best or {}).get("success_rate", 0.0) * THESIS_EPISODES)
+                    ours = wilson_interval(k, THESIS_EPISODES)
+                first = "never" if s.first_80 is None else f"ep. {s.first_80}"
+                lines.append(
+                    f"| {scenario} | {LABELS[algorithm]} | {thesis} | {s.run} ({s.seed}) | "
+                    f"{s.episodes} | {_best_cell(s)} | {first} | {_heldout_cell(s)} | "
+                    f"{verdict(ours, success)} |"
+                )
+    return "\n".join(lines) + "\n"
+
+
+_COLOURS = {"dqn": "tab:orange", "ddpg": "tab:red", "hddpg": "tab:green"}
+_DASHES = ("-", "--", ":", "-.")
+
+
+def plot_scenario(scenario: str, runs: list[RunSummary], out: Path) -> Path | None:
+    """Comparison (success vs episode, every algorithm and seed), h-DDPG's skills
+    (Fig 5.3) and its compound bars with reward ± std (Fig 5.5), one seed per column."""
+    if not runs:
+        return None
+    hddpg = [s for s in runs if s.algorithm == "hddpg"]
+    cols = max(1, len(hddpg))
+    fig = plt.figure(figsize=(max(8.0, 4.4 * cols), 10.5))
+    grid = fig.add_gridspec(3, cols)
+    compare = fig.add_subplot(grid[0, :])
+    seen: dict[str, int] = {}
+    for s in runs:
+        nth = seen[s.algorithm] = seen.get(s.algorithm, -1) + 1
+        x = [r["global_episode"] for r in s.compound]
+        compare.plot(
+            x, [r["success_rate"] for r in s.compound], color=_COLOURS[s.algorithm],
+            linestyle=_DASHES[nth % len(_DASHES)], marker="o", ms=3, lw=1.2, alpha=0.85,
+            label=f"{LABELS[s.algorithm]}: {s.run} (seed {s.seed})",
+        )  # fmt: skip
+    compare.set_ylim(-0.03, 1.03)
+    compare.set_ylabel("compound success (10 tests)")
+    compare.set_title(f"{scenario}: every algorithm and seed", fontsize=10)
+    compare.legend(fontsize=7, loc="upper left")
+    compare.grid(alpha=0.3)
+    for col, s in enumerate(hddpg):
+        skills, compound = fig.add_subplot(grid[1, col]), fig.add_subplot(grid[2, col])
+        if s.basic:
+            draw_skills(skills, s.basic, legend_columns=2)
+            skills.set_ylim(-0.03, 1.05)
+        skills.set_title(f"{s.run}: h-DDPG skills (Fig 5.3)", fontsize=9)
+        if s.compound:
+            draw_compound(compound, s.compound)
+        compound.set_title(f"{s.run}: compound (Fig 5.5)", fontsize=9)
+        compound.set_xlabel("global training episode")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return out
+
+
+def build(results: Path, cells_path: Path, out: Path) -> list[Path]:
+    """Write the table and every scenario figure; the paths written."""
+    cells = read_cells(cells_path)
+    summaries: dict[tuple[str, str], list[RunSummary]] = {}
+    for key, run_ids in cells.items():
+        summaries[key] = [summarise(results / run) for run in run_ids]
+        for s in summaries[key]:
+            if (s.algorithm, s.scenario) != key:
+                raise ConfigError(
+                    f"{cells_path}: {s.run} is {s.algorithm} on {s.scenario}, listed as {key}"
+                )
+    written = []
+    table = out / "TABLE_5_2.md"
+    out.mkdir(parents=True, exist_ok=True)
+    pictures = [
+        f"- {s.run}: [{s.algorithm}, {s.scenario}, seed {s.seed}]"
+        f"({os.path.relpath(results / s.run / 'heldout-best.png', out)})"
+        for runs in summaries.values()
+        for s in runs
+        if (results / s.run / "heldout-best.png").is_file()
+    ]
+    table.write_text(
+        "<!-- written by `hddpg report` from docs/results; do not edit by hand -->\n\n"
+        + table_markdown(summaries)
+        + ("\nTrajectories of each run's best policy (held-out starts):\n\n" if pictures else "")
+        + "".join(line + "\n" for line in pictures)
+    )
+    written.append(table)
+    for scenario in SCENARIOS:
+        runs = [s for a in ALGORITHMS for s in summaries.get((a, scenario), [])]
+        png = plot_scenario(scenario, runs, out / "img" / f"report_{scenario}.png")
+        if png is not None:
+            written.append(png)
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="hddpg report", description=__doc__.split("\n\n")[0])
+    p.add_argument("results", nargs="?", type=Path, default=Path("docs/results"))
+    p.add_argument("--cells", type=Path, default=None, help="default: RESULTS/cells.toml")
+    p.add_argument("--out", type=Path, default=Path("docs"))
+    args = p.parse_args(argv)
+    if not args.results.is_dir():
+        raise ConfigError(f"report: {args.results} is not a folder")
+    for path in build(args.results, args.cells or args.results / "cells.toml", args.out):
+        print(path)
+    return 0

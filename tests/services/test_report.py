@@ -1,0 +1,86 @@
+"""`hddpg report`: Table 5-2 and its figures from published run folders.
+
+Built from a committed run (docs/results/cam3-seed0) copied into a temporary results
+folder, so the figures the table prints can be checked against the files they come from.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from hddpg.cli import run_entry
+from hddpg.errors import ConfigError
+from services.evaluator import report
+
+REPO = Path(__file__).resolve().parents[2]
+RUN = REPO / "docs" / "results" / "cam3-seed0"
+
+
+@pytest.fixture()
+def results(tmp_path: Path) -> Path:
+    folder = tmp_path / "results"
+    shutil.copytree(RUN, folder / "r0")
+    (folder / "cells.toml").write_text('[hddpg]\nApproachObject = ["r0"]\n')
+    return folder
+
+
+def test_table_reports_the_files_figures(results: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    assert run_entry(report.main, [str(results), "--out", str(out)]) == 0
+    table = (out / "TABLE_5_2.md").read_text()
+    held = json.loads((results / "r0" / "heldout-best.json").read_text())
+    compound = [
+        json.loads(line)
+        for line in (results / "r0" / "eval.jsonl").read_text().splitlines()
+        if '"compound"' in line
+    ]
+    best = max(compound, key=lambda r: (r["success_rate"], r["reward_mean"]))
+    first = next(r["global_episode"] for r in compound if r["success_rate"] >= 0.8)
+    row = next(line for line in table.splitlines() if "| r0 (" in line)
+    assert f"{100 * held['success_rate']:.0f} %" in row
+    low, high = held["success_wilson95"]
+    assert f"[{100 * low:.0f}, {100 * high:.0f}]" in row
+    assert f"{best['reward_mean']:.2f} ± {best['reward_std']:.2f}" in row
+    assert f"ep. {first} |" in row
+    assert "9.88 ± 0.74, 100 %" in row  # the thesis's cell beside ours
+    # the eight cells without runs are listed as such, not dropped
+    assert table.count("not run yet") == 8
+    assert (out / "img" / "report_ApproachObject.png").stat().st_size > 10_000
+
+
+def test_verdict_uses_both_intervals() -> None:
+    # the thesis's 10/10 carries a Wilson interval of 72-100 %
+    assert report.verdict((0.93, 0.99), 1.0) == "within"
+    assert report.verdict((0.15, 0.31), 1.0) == "below"
+    assert report.verdict((0.80, 0.95), 0.3) == "above"
+    assert report.verdict((0.20, 0.40), 0.3) == "within"
+
+
+def test_a_cell_listing_the_wrong_run_is_refused(results: Path, tmp_path: Path) -> None:
+    (results / "cells.toml").write_text('[dqn]\nApproachObject = ["r0"]\n')
+    with pytest.raises(ConfigError, match="r0 is hddpg on ApproachObject"):
+        report.build(results, results / "cells.toml", tmp_path / "out")
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('[ppo]\nApproachObject = ["r0"]\n', r"\[ppo\] is not one of"),
+        ('[hddpg]\nMaze = ["r0"]\n', "hddpg.Maze is not a Table 5-2 scenario"),
+        ('[hddpg]\nApproachObject = "r0"\n', "must be a list of run ids"),
+        ('[hddpg]\nApproachObject = ["missing"]\n', "missing/config.toml does not exist"),
+    ],
+)
+def test_bad_cell_lists_fail_with_one_line(
+    results: Path, tmp_path: Path, text: str, message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (results / "cells.toml").write_text(text)
+    assert run_entry(report.main, [str(results), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert re.search(message, err), err
