@@ -21,6 +21,7 @@ from agents.common.acting import build_acting, check_sensor_scale
 from agents.common.batch import Batch, TensorBatch
 from agents.common.device import select_device
 from agents.common.optim import Owner
+from agents.common.schedules import performance_annealed
 from agents.common.spec import ObsSpec
 from agents.common.targets import soft_update
 from agents.common.weights import WeightsError, export_weights
@@ -61,6 +62,7 @@ class LearnerBase:
         self.owners: dict[str, Owner] = {}
         self.update_count = 0
         self.test_performance = [0.0] * n_actors
+        self.actor_lr_scale: torch.Tensor | None = None  # per-actor factor on actor_lr
         self.rng = torch.Generator().manual_seed(config.seed)
 
     # -- the contract ---------------------------------------------------------------
@@ -143,7 +145,24 @@ class LearnerBase:
         return out
 
     def _on_test_performance(self) -> None:
-        """Hook: react to new test scores (actor learning-rate annealing)."""
+        """§5.2: anneal each actor's learning rate as its test performance improves, where
+        the config asks for it (``actor_lr_annealing``): μ_g = max{μ_min, (1 − p_g)·μ_π},
+        the form of eq 5.3 (the thesis gives no schedule)."""
+        c = self.config
+        if not getattr(c, "actor_lr_annealing", False):
+            return
+        lr = performance_annealed(self.test_performance, c.actor_lr, c.actor_lr_min)
+        # all at the base rate: no scaling (keeps restored learners bit-identical)
+        if np.all(lr == c.actor_lr):
+            self.actor_lr_scale = None
+            return
+        self.actor_lr_scale = torch.tensor(lr / c.actor_lr, dtype=torch.float32, device=self.device)
+
+    def actor_learning_rates(self) -> list[float]:
+        """The learning rate each actor currently steps with."""
+        if self.actor_lr_scale is None:
+            return [float(self.config.actor_lr)] * self.n_actors
+        return (self.actor_lr_scale * self.config.actor_lr).tolist()
 
     def _tensors(self, batch: Batch, n_rewards: int | None, action_dim: int) -> TensorBatch:
         batch.check(self.spec, action_dim=action_dim, n_rewards=n_rewards)

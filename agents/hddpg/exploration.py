@@ -7,9 +7,9 @@
   ``epsilon_anneal_steps`` (20 000 by default ≈ 40 % of the ~50 000 steps a 5000-episode
   run takes — episodes last ~10 steps, not S_max = 50 — in the style of DQN's linear
   schedule) and hold 0.1 afterwards.
-- Actor learning rate, "decreased as the performance of the actors improves" (§5.2).
-  The thesis gives no schedule; we use the form of eq 5.3:
-  μ_g ← max{μ_min, (1 − p_g)·μ_π} with μ_π = 1e-4 and μ_min = 1e-5.
+- The actor learning rate "decreased as the performance of the actors improves" (§5.2)
+  follows the same form, μ_g ← max{μ_min, (1 − p_g)·μ_π}: ``LearnerBase`` applies it
+  to every learner whose config sets ``actor_lr_annealing``.
 """
 
 from __future__ import annotations
@@ -29,8 +29,3 @@ def ou_sigma(p: Sequence[float] | np.ndarray, sigma_init: float, sigma_min: floa
 def epsilon(env_steps: int, start: float, end: float, anneal_steps: int) -> float:
     """ε after ``env_steps`` environment steps: linear from ``start`` to ``end``, then flat."""
     return linear_anneal(env_steps, start, end, anneal_steps)
-
-
-def actor_learning_rate(p: Sequence[float] | np.ndarray, base: float, minimum: float) -> np.ndarray:
-    """Per-actor learning rate max{μ_min, (1 − p_g)·μ_π} (our schedule for §5.2's annealing)."""
-    return performance_annealed(p, base, minimum)

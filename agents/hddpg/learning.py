@@ -26,7 +26,6 @@ target meta critic, target basic critic and target actors alike.
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -37,7 +36,7 @@ from agents.common.optim import Owner
 from agents.common.spec import ObsSpec
 from agents.common.targets import bootstrapped_target
 from agents.hddpg.config import HDDPGConfig
-from agents.hddpg.exploration import actor_learning_rate, epsilon, ou_sigma
+from agents.hddpg.exploration import epsilon, ou_sigma
 from agents.hddpg.networks import HDDPGNetworks
 
 
@@ -90,7 +89,6 @@ class HDDPGLearner(LearnerBase):
     ) -> None:
         super().__init__(config, spec, device, lambda: HDDPGNetworks(config, spec), config.n_actors)
         self.owners = parameter_owners(self.networks, config)
-        self.actor_lr_scale: torch.Tensor | None = None
 
     # -- the equations ----------------------------------------------------------------
     def target_actor(self) -> int:
@@ -201,27 +199,6 @@ class HDDPGLearner(LearnerBase):
         for o in self.owners.values():
             o.measure = True  # the next update measures its gradients
         return health.flat_health(probe_relus.layers, q, norms)
-
-    def _on_test_performance(self) -> None:
-        """§5.2: anneal each actor's learning rate as its test performance improves."""
-        if not self.config.actor_lr_annealing:
-            return
-        lr = actor_learning_rate(
-            self.test_performance, self.config.actor_lr, self.config.actor_lr_min
-        )
-        # all at the base rate: no scaling (keeps restored learners bit-identical)
-        if np.all(lr == self.config.actor_lr):
-            self.actor_lr_scale = None
-            return
-        self.actor_lr_scale = torch.tensor(
-            lr / self.config.actor_lr, dtype=torch.float32, device=self.device
-        )
-
-    def actor_learning_rates(self) -> list[float]:
-        """The learning rate each actor currently steps with."""
-        if self.actor_lr_scale is None:
-            return [self.config.actor_lr] * self.n_actors
-        return (self.actor_lr_scale * self.config.actor_lr).tolist()
 
     def exploration(self, env_steps: int) -> Exploration:
         """σ_g from eq 5.3 on the latest test scores, ε from the linear schedule."""

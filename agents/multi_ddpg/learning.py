@@ -19,13 +19,11 @@ and use the updated critic on the conv features computed for the critic's update
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from agents.common.batch import Batch, TensorBatch
 from agents.common.learning import Exploration, LearnerBase, metrics, named
 from agents.common.optim import Owner
-from agents.common.schedules import performance_annealed
 from agents.common.spec import ObsSpec
 from agents.common.targets import bootstrapped_target
 from agents.multi_ddpg.config import MultiDDPGConfig
@@ -63,7 +61,6 @@ class MultiDDPGLearner(LearnerBase):
             config, spec, device, lambda: MultiDDPGNetworks(config, spec), config.n_actors
         )
         self.owners = parameter_owners(self.networks, config)
-        self.actor_lr_scale: torch.Tensor | None = None
 
     # -- the equations ----------------------------------------------------------------
     def target_actor(self) -> int:
@@ -120,26 +117,6 @@ class MultiDDPGLearner(LearnerBase):
             q_mean=q_heads.mean(),
             **{f"q_mean_{g}": q_heads[g] for g in range(self.n_actors)},
         )
-
-    def _on_test_performance(self) -> None:
-        """Actor learning-rate annealing (optional here; §5.2 uses it in h-DDPG)."""
-        if not self.config.actor_lr_annealing:
-            return
-        lr = performance_annealed(
-            self.test_performance, self.config.actor_lr, self.config.actor_lr_min
-        )
-        # all at the base rate: no scaling (keeps restored learners bit-identical)
-        if np.all(lr == self.config.actor_lr):
-            self.actor_lr_scale = None
-            return
-        scale = torch.tensor(lr / self.config.actor_lr, dtype=torch.float32, device=self.device)
-        self.actor_lr_scale = scale
-
-    def actor_learning_rates(self) -> list[float]:
-        """The learning rate each actor currently steps with."""
-        if self.actor_lr_scale is None:
-            return [self.config.actor_lr] * self.n_actors
-        return (self.actor_lr_scale * self.config.actor_lr).tolist()
 
     def exploration(self, env_steps: int) -> Exploration:
         """§4 keeps one constant OU σ for every actor (Table 4-1)."""

@@ -8,10 +8,11 @@ import torch
 from numpy_nets import critic, grouped_actor, mlp, scaled_sensors
 
 from agents.common.acting import epsilon_greedy
+from agents.common.schedules import performance_annealed
 from agents.common.spec import ObsSpec
 from agents.hddpg.acting import HDDPGPolicy
 from agents.hddpg.config import HDDPGConfig
-from agents.hddpg.exploration import actor_learning_rate, epsilon, ou_sigma
+from agents.hddpg.exploration import epsilon, ou_sigma
 from agents.hddpg.learning import HDDPGLearner
 
 IMAGE = ObsSpec(frame_stack=4, image=True)
@@ -140,7 +141,7 @@ def test_eq_5_3_anneals_ou_sigma_per_actor_from_test_performance():
 
 def test_actor_learning_rate_is_annealed_as_test_performance_improves():
     np.testing.assert_allclose(
-        actor_learning_rate([0.0, 0.5, 0.95], 1e-4, 1e-5), [1e-4, 5e-5, 1e-5]
+        performance_annealed([0.0, 0.5, 0.95], 1e-4, 1e-5), [1e-4, 5e-5, 1e-5]
     )
     learner = HDDPGLearner(HDDPGConfig(), SENSORS, device="cpu")
     assert learner.actor_learning_rates() == [1e-4] * 4
