@@ -37,7 +37,19 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "services.evaluator.report",
         "Table 5-2 and its figures, rebuilt from the committed results",
     ),
+    "play": (
+        "services.evaluator.play",
+        "film a run's saved policy: MP4 of top view and camera, trajectories",
+    ),
     "params": ("agents.params", "print the parameter-count table against the thesis's figures"),
+    "runs": (
+        "services.overview",
+        "runs at a glance: status, episodes, best test, checkpoint, age",
+    ),
+    "board": (
+        "services.board",
+        "TensorBoard (this machine only) on the runs folder or on some runs",
+    ),
     "up": ("services.up", "run an experiment: router, learner, simulators, evaluator, live view"),
     "watch": ("services.watch", "print a run's metrics and evaluation results as they arrive"),
     "learner": ("services.learner.__main__", "start the learner service of a run"),

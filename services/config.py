@@ -48,13 +48,15 @@ class RunSettings:
     stamp to it for a new run unless ``--run`` names one. ``episodes``: global training
     episodes (all simulators) after which ``hddpg up`` stops; None = the agent's
     ``max_episodes`` (E_max, 5000 in Tables 4-1 and 5-1), or 5000. ``dir``: the folder
-    that holds run folders.
+    that holds run folders. ``tensorboard``: every process writes TensorBoard event
+    files into ``<dir>/<run>/tb/`` (services/board.py).
     """
 
     id: str = "run"
     seed: int = 0
     episodes: int | None = None
     dir: str = "runs"
+    tensorboard: bool = True
 
     def __post_init__(self) -> None:
         validate_name(self.id, "run.id")

@@ -70,7 +70,21 @@ def checkpoint_weights(folder: RunFolder, exp: Any, sequence: int) -> dict[str, 
     return learner.export_weights()
 
 
-def _policy_and_env(exp: Any, weights: dict[str, np.ndarray]) -> tuple[Any, Any]:
+def saved_weights(
+    folder: RunFolder, exp: Any, which: str
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """``--checkpoint`` ``best`` | ``latest`` (the evaluator's kept policies) | N (the
+    acting weights of ``ckpt-N.pt``): the weights and what they come from."""
+    from services.evaluator.policies import load_policy_weights
+
+    if which in ("best", "latest"):
+        return load_policy_weights(folder.policies, which)
+    if which.isdigit():
+        return checkpoint_weights(folder, exp, int(which)), {"checkpoint": int(which)}
+    raise ConfigError(f"--checkpoint: expected best, latest or a number, got {which!r}")
+
+
+def policy_and_env(exp: Any, weights: dict[str, np.ndarray]) -> tuple[Any, Any]:
     """The experiment's policy on ``weights`` and a fresh env of its scenario."""
     from agents.registry import algorithm
     from services.sim.registry import make_env
@@ -96,7 +110,7 @@ def run_heldout(
     from services.evaluator.testing import run_episode
     from services.runtime import derive_seed
 
-    policy, env = _policy_and_env(exp, weights)
+    policy, env = policy_and_env(exp, weights)
     rewards, steps, events, trajectories = [], [], Counter(), []
     try:
         for j in range(episodes):
@@ -138,7 +152,7 @@ def skill_motions(
     from services.sim.robot import Pose2D
     from services.sim.units import thesis_to_env
 
-    policy, env = _policy_and_env(exp, weights)
+    policy, env = policy_and_env(exp, weights)
     out = {}
     try:
         for g, name in enumerate(env.unwrapped.task_names[: policy.n_actors]):
@@ -210,7 +224,6 @@ def main(argv: list[str] | None = None) -> int:
     from rich.progress import Progress
 
     from services.config import load_experiment
-    from services.evaluator.policies import load_policy_weights
 
     args = _parser().parse_args(argv)
     if args.episodes < 1:
@@ -222,12 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     if not exp.test_compound:
         raise ConfigError(f"run {args.run!r}: {exp.env.scenario} has no compound task to test")
     which = str(args.checkpoint)
-    if which in ("best", "latest"):
-        weights, info = load_policy_weights(folder.policies, which)
-    elif which.isdigit():
-        weights, info = checkpoint_weights(folder, exp, int(which)), {"checkpoint": int(which)}
-    else:
-        raise ConfigError(f"--checkpoint: expected best, latest or a number, got {which!r}")
+    weights, info = saved_weights(folder, exp, which)
     t0 = time.monotonic()
     with Progress(transient=True) as bar:
         task = bar.add_task(f"{args.run} ({which})", total=args.episodes)

@@ -28,6 +28,7 @@ from agents.common.weights import export_weights
 from agents.registry import algorithm
 from protocol.messages import EvalResult, LearnerStatus
 from protocol.streams import declare_alive, declare_publisher, has_subscribers
+from services.board import Board, eval_scalars
 from services.evaluator.plots import plot_learning_curves, read_eval_log
 from services.evaluator.policies import PolicyKeeper
 from services.evaluator.testing import (
@@ -90,6 +91,8 @@ class EvaluatorService:
         self.tasks = [exp.spec.task_names.index(t) for t in exp.basic_tasks()]
         kind = "compound" if exp.test_compound else "basic"
         self.keeper = PolicyKeeper(ctx.folder.policies, kind)
+        self.board = Board.of_service(ctx)
+        """TensorBoard files: each test result at its global episode (services/board.py)."""
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         msg = decode_or_count(sample, LearnerStatus, self.ctx.experiment.limits, self.rejects)
@@ -138,6 +141,7 @@ class EvaluatorService:
         finally:
             close_session(session, declared)
             self.env.close()
+            self.board.close()
         log.info("stopped after %d evaluations", self.evaluations)
         return 0
 
@@ -178,10 +182,12 @@ class EvaluatorService:
             with self.ctx.folder.eval_log.open("ab") as f:
                 f.write(data + b"\n")
             self.last[result.kind] = result
+            self.board.scalars(result.global_episode, eval_scalars(result, exp.basic_tasks()))
             log.info("%s", describe(result))
             if self.keeper.keep(result, export_weights(self.policy.network)):
                 log.info("best %s test so far: policy saved", result.kind)
         self.evaluations += 1
+        self.board.flush()
         every = self.settings.every_episodes
         latest = status_episodes(self.status.value) or episodes
         self.target = (max(episodes, latest) // every + 1) * every  # missed points skipped

@@ -43,6 +43,7 @@ from protocol.messages import (
     Weights,
 )
 from protocol.streams import LatchedPublisher, declare_alive, declare_publisher
+from services.board import Board, health_scalars, learner_scalars
 from services.learner.checkpoint import VersionReservation, load_newest, save_checkpoint
 from services.learner.core import LearnerCore
 from services.runtime import (
@@ -105,6 +106,8 @@ class LearnerService:
         self._busy_since = time.monotonic()
         self._meters = {name: RateMeter() for name in ("updates", "inserts", "episodes")}
         self._resume()
+        self.board = Board.of_service(ctx, purge_step=self.core.update_count or None)
+        """TensorBoard files: the metrics and health at the update count (services/board.py)."""
 
     # -- start-up ----------------------------------------------------------------------
     def _resume(self) -> None:
@@ -209,6 +212,7 @@ class LearnerService:
             self._shutdown()
         finally:
             close_session(session, declared)
+            self.board.close()
         log.info("stopped")
         return 0
 
@@ -364,6 +368,7 @@ class LearnerService:
         }
         with self.ctx.folder.health_log.open("a") as f:
             f.write(json.dumps(row) + "\n")
+        self.board.scalars(row["updates"], health_scalars(values))
 
     def _publish_metrics(self) -> None:
         core, st = self.core, self.core.replay.stats
@@ -412,6 +417,7 @@ class LearnerService:
             **{f"health.{k}": v for k, v in self.health.items()},
         }
         self.metrics.publish(counters, gauges)
+        self.board.scalars(core.update_count, learner_scalars(counters, gauges))
 
     # -- checkpoints and shutdown ------------------------------------------------------
     def _checkpoint(self, *, clean: bool) -> None:

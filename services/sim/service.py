@@ -42,6 +42,7 @@ from protocol.errors import ProtocolError
 from protocol.messages import ExplorationControl, LearnerStatus
 from protocol.recorder import ExperienceRecorder
 from protocol.streams import declare_alive, declare_publisher, get_latest, has_subscribers
+from services.board import Board, sim_scalars
 from services.inbox import Latest, WeightsInbox, weights_shapes
 from services.runtime import (
     Members,
@@ -96,6 +97,8 @@ class SimService:
         self.epsilon: float | None = None
         self._steps_meter = RateMeter()
         self._status_behind_since: float | None = None
+        self.board = Board.of_service(ctx)
+        """TensorBoard files: returns and steps/s at the global episode (services/board.py)."""
 
     # -- Zenoh callbacks ---------------------------------------------------------------
     def _on_status(self, sample: zenoh.Sample) -> None:
@@ -164,6 +167,7 @@ class SimService:
         finally:
             close_session(session, declared)
             self.env.close()
+            self.board.close()
         log.info(
             "stopped after %d steps, %d episodes; %d transitions sent in %d batches",
             self.steps,
@@ -200,11 +204,11 @@ class SimService:
 
     def _loop(self, session: zenoh.Session) -> None:
         obs: Any = None
-        ep_return = 0.0
+        ep_return, ep_steps = 0.0, 0
         while not self.stop.is_set():
             if obs is None:
                 obs = self._begin_episode()
-                ep_return = 0.0
+                ep_return, ep_steps = 0.0, 0
             self._swap_weights(session)
             if not self._wait_for_credit():
                 break
@@ -212,6 +216,7 @@ class SimService:
                 self.env, self.policy, self.recorder, obs, weights_version=self.weights.version
             )
             self.steps += 1
+            ep_steps += 1
             ep_return += step.reward
             if step.info["event"] is not None:
                 self.events[step.info["event"]] += 1
@@ -219,6 +224,10 @@ class SimService:
             if step.done:
                 self.episodes += 1
                 self.returns.append(ep_return)
+                self.board.scalars(
+                    self.global_episode(),
+                    {"sim/episode_return": ep_return, "sim/episode_steps": ep_steps},
+                )
                 obs = None
             if step.done or self.recorder.pending >= self.settings.batch_size:
                 self._send()
@@ -337,3 +346,10 @@ class SimService:
             **{f"sigma_{g}": s for g, s in enumerate(self.sigma)},
         }
         self.metrics.publish(counters, gauges)
+        self.board.scalars(self.global_episode(), sim_scalars(counters, gauges))
+
+    def global_episode(self) -> int:
+        """The run's global episode count, as the learner's latest status says (0 before
+        the first status)."""
+        status = self.gate.status
+        return status.episodes if status is not None and status.episodes is not None else 0

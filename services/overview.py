@@ -1,0 +1,302 @@
+"""``hddpg runs [DIR]``: the runs of a runs folder at a glance.
+
+One row per run folder (a folder with a ``config.toml``), newest first:
+
+- **run**, **algorithm**, **scenario** — from ``run.json`` (else the config);
+- **status** — ``running`` while a process of the run lives on this machine (a live
+  process whose command line is one that ``run.json`` recorded for the run's latest
+  start, or any ``python -m services.*`` naming ``--run ID`` for services started by
+  hand); ``finished`` when the learner's episode count reached the latest start's
+  target; ``stopped`` otherwise. Simulators on other machines are not seen;
+- **episodes** — done / target: done is the newest checkpoint's global episode count
+  (read without loading its tensors), or ``≥`` the newest test's episode when the run has
+  no checkpoint (a folder of ``docs/results``); target is the latest start's;
+- **best test** — the best compound success rate (and its episode), or, for runs with
+  basic tests only, the best mean reward per action over the actors;
+- **last checkpoint** — its number, update count and age;
+- **age** — since the run first started (``run.json``), else since its config was written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hddpg.errors import ConfigError
+from services.runs import RunFolder
+
+SERVICE_MODULES = ("services.learner", "services.sim", "services.evaluator", "services.up")
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What ``hddpg runs`` shows of one run folder."""
+
+    run: str
+    algorithm: str
+    scenario: str
+    status: str
+    episodes_done: int | None
+    episodes_done_is_lower_bound: bool
+    episodes_target: int | None
+    best_kind: str | None
+    best_value: float | None
+    best_episode: int | None
+    checkpoint: int | None
+    checkpoint_updates: int | None
+    checkpoint_time_s: float | None
+    started_s: float | None
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def _command_lines() -> list[list[str]]:
+    """The argv of every live process this user may read (Linux /proc; else none)."""
+    found = []
+    proc = Path("/proc")
+    if not proc.is_dir():
+        return found
+    for entry in proc.iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            raw = (entry / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if raw:
+            found.append([a.decode(errors="replace") for a in raw.rstrip(b"\0").split(b"\0")])
+    return found
+
+
+def is_running(folder: RunFolder, info: dict[str, Any], commands: list[list[str]]) -> bool:
+    """Whether one of ``commands`` (argv of live processes) belongs to the run."""
+    starts = info.get("starts") or []
+    recorded = starts[-1].get("commands", {}) if starts else {}
+    known = [list(c) for c in recorded.values() if isinstance(c, list)]
+    for argv in commands:
+        if argv in known:
+            return True
+        if any(m in argv for m in SERVICE_MODULES) and _names_run(argv, folder):
+            return True
+    return False
+
+
+def _names_run(argv: list[str], folder: RunFolder) -> bool:
+    """``--run ID`` in argv, with ``--runs-dir`` (when given) naming the same folder."""
+    try:
+        if argv[argv.index("--run") + 1] != folder.run_id:
+            return False
+    except (ValueError, IndexError):
+        return False
+    if "--runs-dir" in argv[:-1]:
+        given = Path(argv[argv.index("--runs-dir") + 1])
+        return given.resolve() == Path(folder.root).resolve()
+    return True
+
+
+def newest_checkpoint(folder: RunFolder) -> tuple[int, Path, dict[str, Any]] | None:
+    """(number, path, state) of the newest readable checkpoint, tensors not loaded
+    (``torch.load(mmap=True)``); None when there is none."""
+    from services.learner.checkpoint import list_checkpoints
+
+    found = list_checkpoints(folder.checkpoints)
+    if not found:
+        return None
+    import torch
+
+    for sequence, path in found:
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+        except Exception:  # a damaged file: the one before it
+            continue
+        if isinstance(state, dict):
+            return sequence, path, state
+    return None
+
+
+def best_test(results: list[dict[str, Any]]) -> tuple[str | None, float | None, int | None]:
+    """(kind, value, global episode) of the best test: compound success rate (ties: the
+    earliest), else the best mean basic reward per action."""
+    compound = [
+        r for r in results if r.get("kind") == "compound" and r.get("success_rate") is not None
+    ]
+    if compound:
+        best = max(compound, key=lambda r: (float(r["success_rate"]), -int(r["global_episode"])))
+        return "compound", float(best["success_rate"]), int(best["global_episode"])
+    basic = [r for r in results if r.get("kind") == "basic" and r.get("actor_reward_per_action")]
+    if basic:
+
+        def mean(r: dict[str, Any]) -> float:
+            p = r["actor_reward_per_action"]
+            return sum(p) / len(p)
+
+        best = max(basic, key=lambda r: (mean(r), -int(r["global_episode"])))
+        return "basic", mean(best), int(best["global_episode"])
+    return None, None, None
+
+
+def summarise(folder: RunFolder, commands: list[list[str]]) -> RunSummary:
+    """The row of one run folder."""
+    from services.evaluator.plots import read_eval_log
+
+    info = folder.read_info()
+    starts = info.get("starts") or []
+    algorithm, scenario = info.get("algorithm"), info.get("scenario")
+    if algorithm is None or scenario is None:
+        algorithm, scenario = _from_config(folder.config)
+    target = starts[-1].get("episodes") if starts else None
+    results = read_eval_log(folder.eval_log)
+    kind, value, at = best_test(results)
+    ckpt = newest_checkpoint(folder)
+    done, lower_bound = None, False
+    ckpt_updates = ckpt_time = None
+    if ckpt is not None:
+        _, path, state = ckpt
+        done = int(state.get("episodes", 0))
+        learner = state.get("learner")
+        if isinstance(learner, dict) and "update_count" in learner:
+            ckpt_updates = int(learner["update_count"])
+        ckpt_time = path.stat().st_mtime
+    elif results:
+        done, lower_bound = max(int(r.get("global_episode", 0)) for r in results), True
+    if is_running(folder, info, commands):
+        status = "running"
+    elif done is not None and target is not None and done >= int(target) and not lower_bound:
+        status = "finished"
+    else:
+        status = "stopped"
+    started = float(starts[0]["time"]) if starts and "time" in starts[0] else None
+    if started is None and folder.config.is_file():
+        started = folder.config.stat().st_mtime
+    return RunSummary(
+        run=folder.run_id,
+        algorithm=str(algorithm or "?"),
+        scenario=str(scenario or "?"),
+        status=status,
+        episodes_done=done,
+        episodes_done_is_lower_bound=lower_bound,
+        episodes_target=None if target is None else int(target),
+        best_kind=kind,
+        best_value=value,
+        best_episode=at,
+        checkpoint=ckpt[0] if ckpt else None,
+        checkpoint_updates=ckpt_updates,
+        checkpoint_time_s=ckpt_time,
+        started_s=started,
+    )
+
+
+def _from_config(path: Path) -> tuple[str | None, str | None]:
+    """(algorithm, scenario) as the run's config.toml names them."""
+    import tomllib
+
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return None, None
+    return data.get("agent", {}).get("algorithm"), data.get("env", {}).get("scenario")
+
+
+def list_runs(root: Path) -> list[RunSummary]:
+    """Every run folder under ``root``, newest start first."""
+    if not root.is_dir():
+        raise ConfigError(f"runs: {root} is not a folder")
+    commands = _command_lines()
+    rows = []
+    for path in sorted(root.iterdir()):
+        if not (path / "config.toml").is_file():
+            continue
+        try:
+            folder = RunFolder(root, path.name)
+        except ConfigError:
+            continue  # not a valid run id: not a run folder
+        rows.append(summarise(folder, commands))
+    return sorted(rows, key=lambda r: -(r.started_s or 0.0))
+
+
+def age(seconds: float | None) -> str:
+    """``42 s``, ``7 min``, ``3.2 h``, ``5 d``."""
+    if seconds is None:
+        return "-"
+    s = max(0.0, seconds)
+    if s < 120:
+        return f"{s:.0f} s"
+    if s < 7200:
+        return f"{s / 60:.0f} min"
+    if s < 2 * 86400:
+        return f"{s / 3600:.1f} h"
+    return f"{s / 86400:.0f} d"
+
+
+def cells(row: RunSummary, now: float) -> list[str]:
+    """The table cells of one row."""
+    done = "-" if row.episodes_done is None else f"{row.episodes_done}"
+    if row.episodes_done_is_lower_bound:
+        done = f"≥{done}"
+    target = "-" if row.episodes_target is None else str(row.episodes_target)
+    if row.best_kind == "compound":
+        best = f"{row.best_value:.0%} @ {row.best_episode}"
+    elif row.best_kind == "basic":
+        best = f"r/a {row.best_value:.2f} @ {row.best_episode}"
+    else:
+        best = "-"
+    if row.checkpoint is None:
+        ckpt = "-"
+    else:
+        updates = "" if row.checkpoint_updates is None else f" @ {row.checkpoint_updates} upd"
+        when = "" if row.checkpoint_time_s is None else f", {age(now - row.checkpoint_time_s)}"
+        ckpt = f"{row.checkpoint}{updates}{when}"
+    started = None if row.started_s is None else now - row.started_s
+    return [row.run, row.algorithm, row.scenario, row.status, f"{done}/{target}", best, ckpt,
+            age(started)]  # fmt: skip
+
+
+COLUMNS = ("run", "algorithm", "scenario", "status", "episodes", "best test", "last checkpoint",
+           "age")  # fmt: skip
+STATUS_STYLE = {"running": "green", "finished": "blue", "stopped": "yellow"}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="hddpg runs",
+        description="List the runs of a runs folder: status, episodes, best test, checkpoint.",
+    )
+    parser.add_argument("dir", nargs="?", default="runs", help="runs folder (default runs)")
+    parser.add_argument("--json", action="store_true", help="one JSON object per run instead")
+    args = parser.parse_args(argv)
+    rows = list_runs(Path(args.dir))
+    if args.json:
+        for row in rows:
+            print(json.dumps(row.as_dict()))
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    now = time.time()
+    table = Table(title=f"runs in {args.dir}")
+    for col in COLUMNS:
+        right = col in ("episodes", "age")
+        table.add_column(col, justify="right" if right else "left", no_wrap=col == "run")
+    for row in rows:
+        values = cells(row, now)
+        style = STATUS_STYLE.get(row.status, "")
+        values[3] = f"[{style}]{row.status}[/{style}]" if style else row.status
+        table.add_row(*values)
+    console = Console()
+    if rows:
+        console.print(table)
+    else:
+        console.print(f"no runs in {args.dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    from hddpg.cli import run_entry
+
+    raise SystemExit(run_entry(main))
