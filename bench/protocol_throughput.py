@@ -39,7 +39,7 @@ from rich.console import Console
 from rich.table import Table
 
 from hddpg.machine import describe_machine
-from protocol.codec import array_to_wire
+from protocol.codec import array_to_wire, decode, encode
 from protocol.keys import Keys
 from protocol.messages import ExperienceBatch, Weights
 from protocol.reassembly import Reassembler
@@ -113,10 +113,10 @@ def time_per_call(fn, repeats: int) -> float:
 def codec_figures(repeats: int) -> dict[str, float]:
     batches = make_batches(40)
     batch = batches[3]  # steady state: one new frame per transition
-    data = batch.encode()
-    encode_s = time_per_call(batch.encode, repeats)
-    decode_s = time_per_call(lambda: ExperienceBatch.decode(data), repeats)
-    decoded = [ExperienceBatch.decode(b.encode()) for b in batches]
+    data = encode(batch)
+    encode_s = time_per_call(lambda: encode(batch), repeats)
+    decode_s = time_per_call(lambda: decode(ExperienceBatch, data), repeats)
+    decoded = [decode(ExperienceBatch, encode(b)) for b in batches]
     reasm, reassemble = Reassembler(512), []  # a store smaller than the stream: it wraps
     for r in range(repeats + 1):  # each pass as a new incarnation, so nothing is a repeat
         passed = [
@@ -166,7 +166,7 @@ def publisher(job: Job, index: int, ready, go, cpu) -> None:
         while not has_subscribers(pub):
             time.sleep(0.002)
         batches = make_batches(8, f"sim-{index}", seed=index, batch=job.batch)
-        raw_bytes = batches[0].encode()
+        raw_bytes = encode(batches[0])
         ready.release()
         go.wait()
         cpu0 = time.process_time()
@@ -176,7 +176,7 @@ def publisher(job: Job, index: int, ready, go, cpu) -> None:
             else:
                 b = batches[i % len(batches)]
                 object.__setattr__(b, "seq", i)  # the next batch of this simulator
-                pub.put(b.encode())
+                pub.put(encode(b))
         cpu.put(time.process_time() - cpu0)  # this process's CPU seconds (all its threads)
         time.sleep(0.2)  # let the last puts leave before the session closes
 
@@ -228,7 +228,7 @@ def end_to_end(job: Job, publishers: int, deadline_s: float = 300.0) -> EndToEnd
             payload = sub.recv().payload.to_bytes()
             received += 1
             if not job.raw:  # what the learner does: decode, check, count gaps
-                got = ExperienceBatch.decode(payload)
+                got = decode(ExperienceBatch, payload)
                 lost += got.seq - next_seq.get(got.sim, 0)
                 next_seq[got.sim] = got.seq + 1
         elapsed, sub_cpu_s = time.perf_counter() - t0, time.process_time() - cpu0
@@ -276,7 +276,7 @@ def weights_subscriber(job: Job, results, ready) -> None:
             if job.raw:
                 sent = float(sample.attachment.to_bytes().decode())
             else:
-                sent = Weights.decode(payload).time_s  # decode + checksum verification
+                sent = decode(Weights, payload).time_s  # decode + checksum verification
             results.put(time.time() - sent)
 
 
@@ -299,12 +299,12 @@ def weights_latency(job: Job, params: int) -> float:
         pub = declare_publisher(session, "weights", Keys(job.run).weights)
         while not has_subscribers(pub):
             time.sleep(0.002)
-        raw_bytes = Weights(1, 0, arrays, time_s=time.time()).encode()
+        raw_bytes = encode(Weights(1, 0, arrays, time_s=time.time()))
         for version in range(1, job.messages + 1):
             if job.raw:
                 pub.put(raw_bytes, attachment=repr(time.time()))
             else:  # what the learner does: build (checksum), check, encode, put
-                pub.put(Weights(version, version * 100, arrays, time_s=time.time()).encode())
+                pub.put(encode(Weights(version, version * 100, arrays, time_s=time.time())))
             latencies.append(results.get(timeout=60))  # one in flight: latency, not throughput
     proc.join(timeout=30)
     return statistics.median(latencies)

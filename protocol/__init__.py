@@ -4,10 +4,10 @@ Where things are:
 
 - ``protocol.keys`` — ``Keys(run_id)``: every key expression of a run; ``parse_key``.
 - ``protocol.messages`` — ``ExperienceBatch``, ``Weights``, ``LearnerStatus``,
-  ``ExplorationControl``, ``EvalResult``, ``Metrics``: ``msg.encode()``,
-  ``Type.decode(data)``.
-- ``protocol.codec`` — the bytes (msgpack for bulk streams, JSON for the rest), the
-  Zenoh encoding strings, ``decode_any``.
+  ``ExplorationControl``, ``EvalResult``, ``Metrics``: their fields and ``check``.
+- ``protocol.codec`` — the one place that knows the bytes (msgpack for bulk streams,
+  JSON for the rest): ``encode(msg, limits)``, ``decode(Type, data, limits)``,
+  ``decode_any``, the Zenoh encoding strings.
 - ``protocol.streams`` — each stream's QoS, ``declare_publisher``, ``decode_sample``,
   ``LatchedPublisher`` / ``get_latest`` for the ``.../latest`` queryables,
   ``declare_alive``, ``has_subscribers``.

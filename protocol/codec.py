@@ -1,4 +1,6 @@
-"""Bytes on the wire for every message type (PROTOCOL.md §Encoding).
+"""Bytes on the wire for every message type, and back (PROTOCOL.md §Encoding): the one
+place that knows them. ``encode(msg, limits)`` checks a message and returns its bytes;
+``decode(Type, data, limits)`` parses and checks bytes as a ``Type``.
 
 Bulk streams (ExperienceBatch, Weights) are msgpack maps whose numpy arrays travel as
 ``{"dtype": "float32", "shape": [..], "data": <bin, little-endian>}``; the small
@@ -11,6 +13,29 @@ msgpack runs with every size bound set and extension types refused, JSON refuses
 NaN/Infinity, arrays are built with ``np.frombuffer`` only after their byte length is
 checked against dtype × shape, nothing is ever unpickled or evaluated, and every failure
 is a ``ProtocolError`` naming the field.
+
+**ExperienceBatch without msgpack objects.** A batch is a msgpack map holding 15 array
+maps; packing and unpacking those ~150 small msgpack objects (keys, dtype names, shape
+lists, maps) costs more than everything else a simulator or the learner does with a
+batch. Yet for one batch *shape* — its ``BatchDims`` — every byte between the arrays'
+data is fixed: keys, dtype names, shapes and bin headers. A ``Layout`` holds those
+bytes, made once per shape by msgpack itself (from ``ExperienceBatch.ARRAY_DTYPES`` and
+``ARRAY_SHAPES``):
+
+* ``encode`` writes a batch as the header fields, then (head, data) for each array,
+  then the events, with one ``bytes.join``: each array's bytes are copied once,
+  straight from numpy, and the result is exactly what ``msgpack.packb`` gives for the
+  same map (``experience_to_wire``; the golden vectors pin that);
+* ``decode`` compares a recent layout's heads with a message at their offsets and,
+  when all of them match, takes zero-copy views of the data in place (the frames are
+  never copied). A message in any other form — fields in another order, unknown
+  fields, integers not in msgpack's shortest form, a shape not seen recently, or any
+  malformation — is parsed with ``msgpack.unpackb`` and checked field by field,
+  naming what is wrong.
+
+Both ways give the same batch for the same bytes: msgpack is a prefix code, so bytes
+that match a layout's heads at every offset, and end right after the events, are the
+encoding of exactly that map. ``ExperienceBatch.check`` runs either way, once.
 """
 
 from __future__ import annotations
@@ -18,19 +43,23 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import math
+import operator
+import struct
+import threading
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any, TypeVar
 
 import msgpack
 import numpy as np
 
-from protocol import canonical
 from protocol.errors import ProtocolError
 from protocol.limits import DEFAULT_LIMITS, Limits
 from protocol.messages import (
     BY_SCHEMA,
+    BatchDims,
     EvalResult,
     ExperienceBatch,
     ExplorationControl,
@@ -39,7 +68,6 @@ from protocol.messages import (
     Metrics,
     Weights,
     check_int,
-    sizes_within,
 )
 
 M = TypeVar("M", bound=Message)
@@ -57,10 +85,6 @@ WIRE_DTYPES: dict[str, np.dtype] = {
 _NAME_OF = {np.dtype(np.float32): "float32", np.dtype(np.int64): "int64",
             np.dtype(np.uint8): "uint8", np.dtype(np.bool_): "bool"}  # fmt: skip
 
-_EXPERIENCE_ARRAYS = tuple(
-    (name, _NAME_OF[np.dtype(dtype)], len(canonical.SHAPES[name]))
-    for name, dtype in ExperienceBatch.ARRAY_DTYPES.items()
-)
 BULK_TYPES: tuple[type[Message], ...] = (ExperienceBatch, Weights)
 JSON_TYPES: tuple[type[Message], ...] = (LearnerStatus, ExplorationControl, EvalResult, Metrics)
 
@@ -83,15 +107,19 @@ def type_of_encoding(encoding: object) -> type[Message]:
 
 
 def encode(msg: Message, limits: Limits = DEFAULT_LIMITS) -> bytes:
-    """Check ``msg`` against the spec and return its bytes."""
-    msg.check(limits)
+    """Check ``msg`` against the spec and return its bytes (``ProtocolError`` if it breaks
+    a rule: a sender never emits what a receiver would reject)."""
     if isinstance(msg, ExperienceBatch):
-        data = canonical.encode(msg)  # the bytes of msgpack.packb(experience_to_wire(msg))
+        dims = msg.dims()
+        msg.check(limits, dims)
+        data = _encode_experience(msg, dims)  # the bytes of msgpack.packb(experience_to_wire)
         bound = limits.max_bulk_bytes
     elif isinstance(msg, Weights):
+        msg.check(limits)
         data = msgpack.packb(_weights_to_wire(msg), use_bin_type=True)
         bound = limits.max_bulk_bytes
     else:
+        msg.check(limits)
         data = json.dumps(
             to_json_object(msg), separators=(",", ":"), allow_nan=False, ensure_ascii=False
         ).encode()
@@ -102,7 +130,8 @@ def encode(msg: Message, limits: Limits = DEFAULT_LIMITS) -> bytes:
 
 
 def decode(cls: type[M], data: Any, limits: Limits | None = None) -> M:
-    """Parse ``data`` (bytes-like, or a ``zenoh.ZBytes``) as a ``cls`` message."""
+    """Parse and check ``data`` (bytes-like, or a ``zenoh.ZBytes``) as a ``cls`` message;
+    every malformed input raises ``ProtocolError`` naming the field."""
     limits = limits or DEFAULT_LIMITS
     raw = _as_bytes(data, cls.__name__)
     if cls is ExperienceBatch:
@@ -253,56 +282,271 @@ def array_from_wire(
 
 # ---------------------------------------------------------------- ExperienceBatch
 
+# (field, wire dtype name, wire dtype, shape in BatchDims letters), in wire order
+_EXPERIENCE_ARRAYS: tuple[tuple[str, str, np.dtype, str], ...] = tuple(
+    (name, _NAME_OF[np.dtype(dtype)], WIRE_DTYPES[_NAME_OF[np.dtype(dtype)]], letters)
+    for (name, dtype), letters in zip(
+        ExperienceBatch.ARRAY_DTYPES.items(), ExperienceBatch.ARRAY_SHAPES.values(), strict=True
+    )
+)
+_FIELDS = tuple(name for name, *_ in _EXPERIENCE_ARRAYS)
+_N_FIELDS = 4 + len(_EXPERIENCE_ARRAYS) + 1  # schema, sim, incarnation, seq, the arrays, event
+
 
 def experience_to_wire(b: ExperienceBatch) -> dict:
     """The wire map of a batch (PROTOCOL.md §ExperienceBatch); ``msgpack.packb`` of it is
-    byte for byte what ``encode`` writes through ``protocol.canonical``."""
+    byte for byte what ``encode`` writes through the batch's ``Layout``."""
     out: dict[str, Any] = {
         "schema": b.SCHEMA,
         "sim": b.sim,
         "incarnation": int(b.incarnation),
         "seq": int(b.seq),
     }
-    for name, wire_name, _ in _EXPERIENCE_ARRAYS:
+    for name, wire_name, _, _ in _EXPERIENCE_ARRAYS:
         out[name] = array_to_wire(getattr(b, name), wire_name)
     out["event"] = list(b.event)
     return out
 
 
+# msgpack's own bytes for the fixed parts: a map16 header, then key/value pairs in order
+_START = b"\xde" + struct.pack(">H", _N_FIELDS) + msgpack.packb("schema")
+_START += msgpack.packb(ExperienceBatch.SCHEMA)
+_SIM = msgpack.packb("sim")
+_INCARNATION = msgpack.packb("incarnation")
+_SEQ = msgpack.packb("seq")
+_EVENT = msgpack.packb("event")
+_PREFIX = _START + _SIM
+
+
+def bin_header(size: int) -> bytes:
+    """msgpack's header of a ``bin`` of ``size`` bytes (bin8/16/32: the shortest that fits)."""
+    if size < 0x100:
+        return b"\xc4" + size.to_bytes(1, "big")
+    if size < 0x10000:
+        return b"\xc5" + size.to_bytes(2, "big")
+    return b"\xc6" + size.to_bytes(4, "big")
+
+
+class Layout:
+    """The fixed bytes of one batch shape: each array's head (key, dtype, shape and bin
+    header) and where its data lies, counted from the end of the header fields."""
+
+    def __init__(self, dims: BatchDims) -> None:
+        self.dims = dims
+        size_of = dims._asdict()
+        heads, starts, offsets, shapes, dtypes = [], [], [], [], []
+        pos = 0
+        for name, dtype_name, dtype, letters in _EXPERIENCE_ARRAYS:
+            shape = tuple(size_of[c] for c in letters)
+            size = math.prod(shape) * dtype.itemsize
+            head = msgpack.packb(name) + b"\x83" + msgpack.packb("dtype")
+            head += msgpack.packb(dtype_name) + msgpack.packb("shape") + msgpack.packb(shape)
+            head += msgpack.packb("data") + bin_header(size)
+            heads.append(head)
+            starts.append(pos)
+            offsets.append(pos + len(head))
+            shapes.append(shape)
+            dtypes.append(dtype)
+            pos += len(head) + size
+        self.heads, self.head_starts, self.offsets = tuple(heads), tuple(starts), tuple(offsets)
+        self.shapes, self.dtypes = tuple(shapes), tuple(dtypes)
+        self.length = pos  # from the end of the header fields to the end of the last array
+        self.no_events = (None,) * dims.n
+        self.no_events_bytes = _EVENT + msgpack.packb(self.no_events)  # the usual tail
+        self._head_getters: dict[int, operator.itemgetter] = {}
+
+    def heads_at(self, data: bytes, start: int) -> tuple[bytes, ...]:
+        """The bytes of ``data`` where this layout's heads would be, for header fields
+        ending at ``start`` (one C-level call: a getter of 15 slices per ``start``)."""
+        getter = self._head_getters.get(start)
+        if getter is None:
+            if len(self._head_getters) > 64:
+                self._head_getters = {}
+            spans = zip(self.head_starts, map(len, self.heads), strict=True)
+            getter = operator.itemgetter(*(slice(start + s, start + s + n) for s, n in spans))
+            self._head_getters[start] = getter
+        return getter(data)
+
+
+class Layouts:
+    """The layouts of the batch shapes used most recently, newest first (a simulator sends
+    a few: full batches with and without a reset frame, a shorter one at an episode's
+    end). Safe to share between threads: readers see an immutable tuple."""
+
+    def __init__(self, capacity: int = 16) -> None:
+        self.capacity = capacity
+        self._recent: tuple[Layout, ...] = ()
+        self._lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return len(self._recent)
+
+    def get(self, dims: BatchDims) -> Layout:
+        """The layout of ``dims`` (made by msgpack the first time)."""
+        for layout in self._recent:
+            if layout.dims == dims:
+                break
+        else:
+            layout = Layout(dims)
+        self._use(layout)
+        return layout
+
+    def matching(self, data: bytes, start: int) -> Layout | None:
+        """The most recent layout whose heads all appear in ``data`` at their offsets."""
+        for layout in self._recent:
+            if len(data) >= start + layout.length and layout.heads_at(data, start) == layout.heads:
+                self._use(layout)
+                return layout
+        return None
+
+    def _use(self, layout: Layout) -> None:
+        if self._recent and self._recent[0] is layout:
+            return
+        with self._lock:
+            rest = tuple(other for other in self._recent if other.dims != layout.dims)
+            self._recent = (layout, *rest)[: self.capacity]
+
+
+LAYOUTS = Layouts()
+
+
+def _encode_experience(batch: ExperienceBatch, dims: BatchDims) -> bytes:
+    """The bytes of a checked batch of sizes ``dims``: ``msgpack.packb`` of its wire map."""
+    layout = LAYOUTS.get(dims)
+    parts = [_PREFIX, msgpack.packb(batch.sim), _INCARNATION, msgpack.packb(int(batch.incarnation)),
+             _SEQ, msgpack.packb(int(batch.seq))]  # fmt: skip
+    d = batch.__dict__
+    for name, head, dtype in zip(_FIELDS, layout.heads, layout.dtypes, strict=True):
+        arr = d[name]
+        if arr.dtype is not dtype and arr.dtype != dtype:  # (a big-endian host)
+            arr = arr.astype(dtype)
+        parts.append(head)
+        parts.append(arr)
+    if batch.event == layout.no_events:
+        parts.append(layout.no_events_bytes)
+    else:
+        parts.append(_EVENT)
+        parts.append(msgpack.packb(batch.event))
+    try:
+        return b"".join(parts)  # numpy arrays are joined through the buffer protocol
+    except (BufferError, TypeError):  # a strided view: make the arrays C-contiguous
+        return b"".join(np.ascontiguousarray(p) if isinstance(p, np.ndarray) else p
+                        for p in parts)  # fmt: skip
+
+
 def _decode_experience(raw: bytes | bytearray | memoryview, limits: Limits) -> ExperienceBatch:
-    """The canonical form of a recent batch shape is viewed in place (``protocol.canonical``);
-    anything else is parsed by msgpack and checked field by field."""
+    """A batch in the form of a recent layout is viewed in place; anything else is parsed
+    by msgpack and checked field by field. Either way ``check`` runs once."""
     _check_size(raw, "ExperienceBatch", limits)
     data = raw if type(raw) is bytes else bytes(raw)  # views must not see later writes
-    found = canonical.recognise(data, _unpacker(limits))
+    found = _recognise(data, _unpacker(limits))
     if found is not None:
-        batch = ExperienceBatch.from_checked_arrays(found[0])
-        dims = found[1]  # the shapes agree with each other: they are the layout's
-        m, n, k, g = dims[0], dims[3], dims[4], dims[7]
-        agreed = len(batch.event) == n and sizes_within(limits, dims)
-        batch._check(limits, (m, n, k, g) if agreed else None)
+        fields, dims = found  # the shapes agree with each other: they are the layout's
+        batch = ExperienceBatch.from_checked_arrays(fields)
+        batch.check(limits, dims)
         return batch
-    batch = _experience_from_wire(_unpack(data, ExperienceBatch, limits), limits)
-    canonical.LAYOUTS.get(canonical.dims_of(batch))  # the next batch of this shape: in place
+    batch = _experience_from_wire(_unpack(data, ExperienceBatch, limits))
+    dims = batch.dims()
+    batch.check(limits, dims)
+    if dims is not None:  # (it is: check passed) the next batch of this shape: in place
+        LAYOUTS.get(dims)
     return batch
 
 
-def _experience_from_wire(obj: dict, limits: Limits) -> ExperienceBatch:
+def _recognise(
+    data: bytes, unpack_events: Callable[[memoryview], Any]
+) -> tuple[dict, BatchDims] | None:
+    """The fields and dims of a batch in the form of a recent layout, or None.
+
+    ``unpack_events(tail)`` parses the bytes after the ``event`` key (msgpack with the
+    decoder's limits); the arrays are read-only views into ``data``.
+    """
+    if not data.startswith(_PREFIX):
+        return None
+    try:
+        got = _read_str(data, len(_PREFIX))
+        if got is None or not data.startswith(_INCARNATION, got[1]):
+            return None
+        sim, pos = got
+        got = _read_uint(data, pos + len(_INCARNATION))
+        if got is None or not data.startswith(_SEQ, got[1]):
+            return None
+        incarnation, pos = got
+        got = _read_uint(data, pos + len(_SEQ))
+    except IndexError:  # truncated inside the header fields
+        return None
+    if got is None:
+        return None
+    seq, start = got
+    layout = LAYOUTS.matching(data, start)
+    if layout is None:
+        return None
+    end = start + layout.length
+    if len(data) == end + len(layout.no_events_bytes) and data.endswith(layout.no_events_bytes):
+        events = layout.no_events
+    else:
+        if not data.startswith(_EVENT, end):
+            return None
+        try:
+            events = unpack_events(memoryview(data)[end + len(_EVENT) :])
+        except (ValueError, msgpack.UnpackException):  # also trailing bytes (ExtraData)
+            return None
+        if type(events) is not list:
+            return None
+    fields: dict = {"sim": sim, "incarnation": incarnation, "seq": seq}
+    for name, dtype, offset, shape in zip(
+        _FIELDS, layout.dtypes, layout.offsets, layout.shapes, strict=True
+    ):
+        fields[name] = np.ndarray(shape, dtype, data, start + offset)
+    fields["event"] = tuple(events)
+    return fields, layout.dims
+
+
+def _read_str(data: bytes, pos: int) -> tuple[str, int] | None:
+    """A fixstr or str8 at ``pos`` (names are at most 64 characters)."""
+    tag = data[pos]
+    if 0xA0 <= tag <= 0xBF:
+        size, pos = tag & 0x1F, pos + 1
+    elif tag == 0xD9:
+        size, pos = data[pos + 1], pos + 2
+    else:
+        return None
+    try:
+        return data[pos : pos + size].decode(), pos + size
+    except UnicodeDecodeError:
+        return None
+
+
+_UINT_SIZE = {0xCC: 1, 0xCD: 2, 0xCE: 4, 0xCF: 8}  # msgpack uint8 .. uint64
+
+
+def _read_uint(data: bytes, pos: int) -> tuple[int, int] | None:
+    """A msgpack unsigned integer at ``pos`` (anything else, e.g. a negative one: None)."""
+    tag = data[pos]
+    if tag < 0x80:  # positive fixint
+        return tag, pos + 1
+    size = _UINT_SIZE.get(tag)
+    if size is None or pos + 1 + size > len(data):
+        return None
+    return int.from_bytes(data[pos + 1 : pos + 1 + size], "big"), pos + 1 + size
+
+
+def _experience_from_wire(obj: dict) -> ExperienceBatch:
+    """The batch a parsed wire map holds, each array validated as it is viewed (its shapes
+    and contents are for ``ExperienceBatch.check``)."""
     p = "ExperienceBatch"
     fields: dict[str, Any] = {
         "sim": _field(obj, "sim", p),
         "incarnation": _field(obj, "incarnation", p),
         "seq": _field(obj, "seq", p),
     }
-    for name, wire_name, ndim in _EXPERIENCE_ARRAYS:
-        fields[name] = array_from_wire(_field(obj, name, p), f"{p}.{name}", wire_name, ndim)
+    for name, wire_name, _, letters in _EXPERIENCE_ARRAYS:
+        fields[name] = array_from_wire(_field(obj, name, p), f"{p}.{name}", wire_name, len(letters))
     event = _field(obj, "event", p)
     if type(event) is not list:
         raise ProtocolError(f"{p}.event", "a list of null or event names", type(event).__name__)
     fields["event"] = tuple(event)
-    batch = ExperienceBatch.from_checked_arrays(fields)  # arrays have the wire dtypes already
-    batch.check(limits)
-    return batch
+    return ExperienceBatch.from_checked_arrays(fields)  # arrays have the wire dtypes already
 
 
 # ---------------------------------------------------------------- Weights

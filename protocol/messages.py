@@ -2,10 +2,15 @@
 
 Each class knows its schema name, builds itself from plain Python/numpy values
 (coercing array-likes to the spec's dtype where no information is lost) and
-``check``s every rule of the spec that does not depend on the wire format; the codec
-calls ``check`` both before encoding and after decoding, so a sender can never emit
-what a receiver would reject. ``msg.encode()`` and ``Cls.decode(data)`` are the public
-entry points; the byte layout lives in ``protocol.codec``.
+``check``s every rule of the spec that does not depend on the wire format. The types
+do not know their bytes: ``protocol.codec.encode(msg)`` and
+``protocol.codec.decode(Type, data)`` turn them into bytes and back, and call ``check``
+both before encoding and after decoding, so a sender can never emit what a receiver
+would reject.
+
+An ExperienceBatch's arrays have their dtype (``ARRAY_DTYPES``) and their shape in the
+batch's sizes (``ARRAY_SHAPES``) written once, side by side; ``check``, the codec's
+byte layouts and the error that names a disagreeing field all read those two tables.
 
 Arrays are numpy; the ones a decoder returns are read-only views into the received
 buffer (zero copy) — ``np.array(x)`` gives a writable copy where one is needed.
@@ -13,6 +18,7 @@ buffer (zero copy) — ``np.array(x)`` gives a writable copy where one is needed
 
 from __future__ import annotations
 
+import itertools
 import math
 import operator
 import re
@@ -20,7 +26,7 @@ import sys
 import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Literal, Self
+from typing import Any, ClassVar, Literal, NamedTuple
 
 import numpy as np
 
@@ -41,21 +47,12 @@ def schema_name(type_name: str) -> str:
 
 
 class Message:
-    """Common base: ``encode`` and ``decode`` delegate to ``protocol.codec``."""
+    """Common base: a schema name and ``check``; ``protocol.codec`` holds the bytes."""
 
     SCHEMA: ClassVar[str]
 
     def check(self, limits: Limits = DEFAULT_LIMITS) -> None:
         raise NotImplementedError
-
-    def encode(self, limits: Limits = DEFAULT_LIMITS) -> bytes:
-        """The message's bytes on the wire (checked first; raises ``ProtocolError``)."""
-        return codec.encode(self, limits)
-
-    @classmethod
-    def decode(cls, data: bytes | bytearray | memoryview, limits: Limits | None = None) -> Self:
-        """Parse and check ``data``; every malformed input raises ``ProtocolError``."""
-        return codec.decode(cls, data, limits)
 
 
 # ---------------------------------------------------------------- coercion helpers
@@ -157,6 +154,27 @@ def check_optional_float(value: Any, path: str, low: float = -math.inf, high: fl
 # ---------------------------------------------------------------- ExperienceBatch
 
 
+class BatchDims(NamedTuple):
+    """An ExperienceBatch's sizes, the letters of ``ExperienceBatch.ARRAY_SHAPES``."""
+
+    m: int
+    """new frames"""
+    h: int
+    """frame height, px"""
+    w: int
+    """frame width, px"""
+    n: int
+    """transitions"""
+    k: int
+    """frames stacked into one state (0: no images)"""
+    s: int
+    """sensor values"""
+    a: int
+    """action values (exactly ``Limits.action_dim``)"""
+    g: int
+    """actors: the reward vector's length"""
+
+
 @dataclass(frozen=True, eq=False)
 class ExperienceBatch(Message):
     """One simulator's new frames and transitions since its previous batch.
@@ -205,6 +223,14 @@ class ExperienceBatch(Message):
         "step": np.int64,
         "weights_version": np.int64,
     }
+    """Each array's dtype, in wire order."""
+    ARRAY_SHAPES: ClassVar[dict[str, str]] = {
+        "frame_ids": "m", "frames": "mhw", "stack": "nk", "next_stack": "nk", "sensors": "ns",
+        "next_sensors": "ns", "action": "na", "actor": "n", "rewards": "ng", "meta_reward": "n",
+        "terminated": "n", "truncated": "n", "episode": "n", "step": "n", "weights_version": "n",
+    }  # fmt: skip
+    """Each array's shape in the batch's sizes (``BatchDims``; PROTOCOL.md §ExperienceBatch):
+    the one statement of the shape rules, read by ``dims``, ``check`` and the codec."""
 
     def __post_init__(self) -> None:
         for name, dtype in self.ARRAY_DTYPES.items():
@@ -228,19 +254,27 @@ class ExperienceBatch(Message):
         batch.__dict__.update(fields)
         return batch
 
-    def check(self, limits: Limits = DEFAULT_LIMITS) -> None:
+    def dims(self) -> BatchDims | None:
+        """The batch's sizes if every array's shape agrees with ``ARRAY_SHAPES``, else None
+        (a few C-level calls: the shapes end to end, compared with the sizes they name)."""
+        shapes = _shapes_of(self)
+        if tuple(map(len, shapes)) != _NDIMS:
+            return None
+        flat = tuple(itertools.chain.from_iterable(shapes))
+        dims = BatchDims._make(_dims_in_flat(flat))
+        return dims if _flat_of_dims(dims) == flat else None
+
+    def check(self, limits: Limits = DEFAULT_LIMITS, dims: BatchDims | None = None) -> None:
         """Every rule of PROTOCOL.md §ExperienceBatch (shapes, ranges, stacks).
 
-        It runs on every batch twice (sender and receiver), so the common case is a few
-        whole-batch operations — tuple compares for the shapes, C-level byte scans over
-        the joined columns for signs, finiteness and booleans, a handful of numpy
-        reductions — and the exact per-field checks run only to name what is wrong.
+        ``dims`` are the sizes when the caller knows that the shapes agree with
+        ``ARRAY_SHAPES`` (the codec knows it from the message's byte layout); they are
+        found from the shapes otherwise. It runs on every batch twice (sender and
+        receiver), so the common case is a few whole-batch operations — tuple compares
+        for the shapes, C-level byte scans over the joined columns for signs, finiteness
+        and booleans, a handful of numpy reductions — and the exact per-field checks run
+        only to name what is wrong.
         """
-        self._check(limits, self._agreed_dims(limits))
-
-    def _check(self, limits: Limits, dims: tuple[int, int, int, int] | None) -> None:
-        """``check``, given ``dims`` = (m, n, k, G) when the shapes are known to agree with
-        each other and ``limits`` (the decoder knows it from the message's layout)."""
         p = "ExperienceBatch"
         if type(self.sim) is not str or self.sim not in _VALID_SIMS:
             check_name(self.sim, f"{p}.sim")
@@ -252,9 +286,11 @@ class ExperienceBatch(Message):
             if type(value) is not int or not 0 <= value <= U64_MAX:
                 check_int(value, f"{p}.{name}", 0, U64_MAX)  # numpy integers are fine too
         if dims is None:
+            dims = self.dims()
+        if dims is None or len(self.event) != dims.n or not sizes_within(limits, dims):
             self._check_shapes(limits)  # raises, naming the first field that disagrees
             raise ProtocolError(p, "shapes that agree with each other and the limits")
-        m, n, k, g = dims
+        m, _, _, n, k, _, _, g = dims
         ids, stack, step = self.frame_ids, self.stack, self.step
         if m > 1 and not _increasing(ids):
             raise ProtocolError(
@@ -306,82 +342,47 @@ class ExperienceBatch(Message):
                     f"{p}.next_stack[{i}]", "stack[1:] followed by the new frame's id"
                 )
 
-    def _agreed_dims(self, limits: Limits) -> tuple[int, int, int, int] | None:
-        """(m, n, k, G) when every shape agrees and is within ``limits``, else None."""
-        try:
-            (m,), (_, h, w), (n, k) = self.frame_ids.shape, self.frames.shape, self.stack.shape
-            (_, s), (_, g) = self.sensors.shape, self.rewards.shape
-        except ValueError:  # a wrong number of dimensions
-            return None
-        one = (n,)
-        want = ((m, h, w), (n, k), (n, s), (n, s), (n, limits.action_dim), one, (n, g), one, one,
-                one, one, one, one)  # fmt: skip
-        got = (self.frames.shape, self.next_stack.shape, self.sensors.shape,
-               self.next_sensors.shape, self.action.shape, self.actor.shape, self.rewards.shape,
-               self.meta_reward.shape, self.terminated.shape, self.truncated.shape,
-               self.episode.shape, self.step.shape, self.weights_version.shape)  # fmt: skip
-        ok = got == want and len(self.event) == n
-        ok = ok and sizes_within(limits, (m, h, w, n, k, s, limits.action_dim, g))
-        return (m, n, k, g) if ok else None
-
     def _check_shapes(self, limits: Limits) -> None:
-        """The shape rules one by one, naming the first field that breaks one."""
+        """The rules of ``ARRAY_SHAPES`` array by array, naming the first that breaks one.
+
+        A size is fixed by the first array that has it and held against ``limits`` there
+        (the frame size only when there are frames); the action width is the limits'."""
         p = "ExperienceBatch"
-        ids, frames, stack = self.frame_ids, self.frames, self.stack
-        if ids.ndim != 1:
-            _shape(ids, f"{p}.frame_ids", (None,))
-        m = ids.shape[0]
-        _at_most(m, limits.max_frames, f"{p}.frame_ids", "frames")
-        if frames.ndim != 3 or frames.shape[0] != m:
-            _shape(frames, f"{p}.frames", (m, None, None))
-        if m:
-            h, w = frames.shape[1:]
-            if not (1 <= h <= limits.max_frame_height and 1 <= w <= limits.max_frame_width):
-                raise ProtocolError(
-                    f"{p}.frames",
-                    f"frames of 1..{limits.max_frame_height} × 1..{limits.max_frame_width} px",
-                    f"{h} × {w}",
-                )
-        if stack.ndim != 2:
-            _shape(stack, f"{p}.stack", (None, None))
-        n, k = stack.shape
-        _at_most(n, limits.max_transitions, f"{p}.stack", "transitions")
-        _at_most(k, limits.max_frame_stack, f"{p}.stack", "stacked frames")
-        if self.sensors.ndim != 2 or self.sensors.shape[0] != n:
-            _shape(self.sensors, f"{p}.sensors", (n, None))
-        s = self.sensors.shape[1]
-        _at_most(s, limits.max_sensor_dim, f"{p}.sensors", "sensor values")
-        if self.rewards.ndim != 2 or self.rewards.shape[0] != n:
-            _shape(self.rewards, f"{p}.rewards", (n, None))
-        g = self.rewards.shape[1]
-        _at_most(g, limits.max_actors, f"{p}.rewards", "actors")
-        if n and g < 1:
-            raise ProtocolError(f"{p}.rewards", "a reward vector of at least 1 element", "0")
-        one = (n,)
-        want = (
-            ("next_stack", self.next_stack, (n, k)),
-            ("next_sensors", self.next_sensors, (n, s)),
-            ("action", self.action, (n, limits.action_dim)),
-            ("actor", self.actor, one),
-            ("meta_reward", self.meta_reward, one),
-            ("terminated", self.terminated, one),
-            ("truncated", self.truncated, one),
-            ("episode", self.episode, one),
-            ("step", self.step, one),
-            ("weights_version", self.weights_version, one),
-        )
-        for name, arr, shape in want:
-            if arr.shape != shape:
-                _shape(arr, f"{p}.{name}", shape)
-        if len(self.event) != n:
+        known: dict[str, int] = {"a": limits.action_dim}
+        for name, letters in self.ARRAY_SHAPES.items():
+            arr, path = getattr(self, name), f"{p}.{name}"
+            _shape(arr, path, tuple(known.get(c) for c in letters))
+            new = [c for c in letters if c not in known]
+            known.update(zip(letters, arr.shape, strict=True))
+            for c in new:
+                if c in _SIZE_LIMITS:
+                    bound, what = _SIZE_LIMITS[c]
+                    _at_most(known[c], getattr(limits, bound), path, what)
+            if "g" in new and known["n"] and known["g"] < 1:
+                raise ProtocolError(path, "a reward vector of at least 1 element", "0")
+            if "w" in new and known["m"]:
+                h, w = known["h"], known["w"]
+                hmax, wmax = limits.max_frame_height, limits.max_frame_width
+                if not (1 <= h <= hmax and 1 <= w <= wmax):
+                    raise ProtocolError(path, f"frames of 1..{hmax} × 1..{wmax} px", f"{h} × {w}")
+        if len(self.event) != known["n"]:
             raise ProtocolError(
-                f"{p}.event", f"{n} entries (one per transition)", str(len(self.event))
+                f"{p}.event", f"{known['n']} entries (one per transition)", str(len(self.event))
             )
 
 
-def sizes_within(limits: Limits, dims: tuple[int, ...]) -> bool:
-    """Whether a batch of sizes ``dims`` = (m frames, H, W px, n transitions, k stacked
-    frames, S sensors, A action values, G actors) is within ``limits``."""
+_SIZE_LIMITS = {
+    "m": ("max_frames", "frames"),
+    "n": ("max_transitions", "transitions"),
+    "k": ("max_frame_stack", "stacked frames"),
+    "s": ("max_sensor_dim", "sensor values"),
+    "g": ("max_actors", "actors"),
+}
+"""The ``Limits`` bound of each batch size with an upper bound (and what it counts)."""
+
+
+def sizes_within(limits: Limits, dims: BatchDims) -> bool:
+    """Whether a batch of sizes ``dims`` is within ``limits``."""
     m, h, w, n, k, s, a, g = dims
     return (
         m <= limits.max_frames
@@ -393,6 +394,15 @@ def sizes_within(limits: Limits, dims: tuple[int, ...]) -> bool:
         and (g >= 1 or not n)
         and (not m or (1 <= h <= limits.max_frame_height and 1 <= w <= limits.max_frame_width))
     )
+
+
+# ``ExperienceBatch.dims`` from ``ARRAY_SHAPES``: every array's shape end to end ("flat"),
+# the flat position where each size first appears, and each flat position's size
+_shapes_of = operator.attrgetter(*(f"{name}.shape" for name in ExperienceBatch.ARRAY_SHAPES))
+_NDIMS = tuple(map(len, ExperienceBatch.ARRAY_SHAPES.values()))
+_FLAT = "".join(ExperienceBatch.ARRAY_SHAPES.values())
+_dims_in_flat = operator.itemgetter(*(_FLAT.index(c) for c in BatchDims._fields))
+_flat_of_dims = operator.itemgetter(*(BatchDims._fields.index(c) for c in _FLAT))
 
 
 _LITTLE_ENDIAN = sys.byteorder == "little"
@@ -746,6 +756,3 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     Metrics,
 )
 BY_SCHEMA: dict[str, type[Message]] = {cls.SCHEMA: cls for cls in MESSAGE_TYPES}
-
-# the byte layout lives in protocol.codec, which needs the classes above (hence imported last)
-from protocol import codec  # noqa: E402

@@ -128,7 +128,7 @@ class LatchedPublisher:
 
     def put(self, msg: Message) -> bytes:
         """Encode, remember and publish ``msg``; returns its bytes."""
-        data = msg.encode()
+        data = codec.encode(msg)
         with self._lock:
             self._latest = data
         self._publisher.put(data)

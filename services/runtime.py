@@ -28,6 +28,7 @@ import numpy as np
 import zenoh
 
 from hddpg.logs import setup_logging
+from protocol.codec import encode
 from protocol.errors import ProtocolError, SessionError
 from protocol.keys import Keys, validate_name
 from protocol.limits import Limits
@@ -277,7 +278,7 @@ class MetricsReporter:
             counters={k: float(v) for k, v in counters.items()},
             gauges={k: _gauge(v) for k, v in gauges.items()},
         )
-        self.publisher.put(msg.encode())
+        self.publisher.put(encode(msg))
 
 
 def _gauge(v: float | None) -> float | None:

@@ -26,6 +26,7 @@ import zenoh
 
 from agents.common.weights import export_weights
 from agents.registry import algorithm
+from protocol.codec import encode
 from protocol.messages import EvalResult, LearnerStatus
 from protocol.streams import declare_alive, declare_publisher, has_subscribers
 from services.board import Board, eval_scalars
@@ -177,7 +178,7 @@ class EvaluatorService:
             self._testing = False
         self.test_s = time.monotonic() - t
         for result in results:
-            data = result.encode(exp.limits)
+            data = encode(result, exp.limits)
             self.unsent.append(data)
             with self.ctx.folder.eval_log.open("ab") as f:
                 f.write(data + b"\n")

@@ -34,6 +34,7 @@ import zenoh
 
 from agents.common import health
 from hddpg.errors import HddpgError
+from protocol.codec import encode
 from protocol.errors import ProtocolError
 from protocol.messages import (
     EvalResult,
@@ -340,7 +341,7 @@ class LearnerService:
             return
         self._status_limit, self._last_status = limit, now
         self._next_status = now + self.settings.status_period_s
-        self.status_pub.put(self.status().encode())
+        self.status_pub.put(encode(self.status()))
 
     def _measure_health(self) -> None:
         """Network health at a weights publish, at most every ``health_every_s``."""

@@ -38,6 +38,7 @@ import zenoh
 from agents.registry import algorithm
 from hddpg.errors import HddpgError
 from protocol.backpressure import CreditGate
+from protocol.codec import encode
 from protocol.errors import ProtocolError
 from protocol.messages import ExplorationControl, LearnerStatus
 from protocol.recorder import ExperienceRecorder
@@ -303,7 +304,7 @@ class SimService:
         batch = self.recorder.take()
         if batch is None:
             return False
-        self.publisher.put(batch.encode(self.ctx.experiment.limits))
+        self.publisher.put(encode(batch, self.ctx.experiment.limits))
         with self.gate_lock:
             self.gate.sent(len(batch))
         self.batches += 1

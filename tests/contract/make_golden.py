@@ -17,6 +17,7 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(ROOT))
 
+from protocol.codec import encode  # noqa: E402
 from protocol.messages import (  # noqa: E402
     EvalResult,
     ExperienceBatch,
@@ -125,7 +126,7 @@ def main() -> None:
     GOLDEN_DIR.mkdir(parents=True, exist_ok=True)
     for name, msg in golden_messages().items():
         path = golden_path(name, msg)
-        path.write_bytes(msg.encode())
+        path.write_bytes(encode(msg))
         print(f"wrote {path.relative_to(ROOT)} ({path.stat().st_size} bytes)")
 
 

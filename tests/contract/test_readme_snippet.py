@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+from protocol.codec import encode
 from protocol.messages import Metrics
 
 README = Path(__file__).resolve().parents[2] / "README.md"
@@ -41,7 +42,7 @@ def test_the_readme_snippet_prints_the_metrics_of_a_run(zenoh_session, zenoh_rou
         sel = selectors.DefaultSelector()
         sel.register(child.stdout, selectors.EVENT_READ)
         while time.monotonic() < deadline and not line:
-            zenoh_session.put(key, msg.encode())
+            zenoh_session.put(key, encode(msg))
             if sel.select(timeout=0.5):
                 line = child.stdout.readline()
         assert line.startswith("learner 0 1234"), line

@@ -18,7 +18,7 @@ from protocol import codec
 from protocol.errors import ProtocolError
 from protocol.messages import MESSAGE_TYPES
 
-GOLDEN = {type(m): m.encode() for m in golden_messages().values()}
+GOLDEN = {type(m): codec.encode(m) for m in golden_messages().values()}
 N = 1500  # per source and type: 3 sources x 6 types x 1500 = 27 000 inputs
 
 

@@ -23,7 +23,7 @@ def test_golden_bytes_decode_to_the_example_field_by_field(name):
 @pytest.mark.parametrize("name", sorted(GOLDEN))
 def test_encoding_the_example_reproduces_the_golden_bytes_exactly(name):
     msg = GOLDEN[name]
-    assert msg.encode() == golden_path(name, msg).read_bytes()
+    assert codec.encode(msg) == golden_path(name, msg).read_bytes()
 
 
 def test_every_message_type_has_a_golden_vector():

@@ -69,7 +69,7 @@ def test_put_reaches_a_subscriber_with_the_streams_encoding_and_qos(
     inbox = Inbox(subscriber_session, run_keys.everything)
     pub = declare_publisher(publisher_session, stream, key_of(run_keys))
     wait_until(lambda: has_subscribers(pub), what="the subscription to reach the publisher")
-    pub.put(GOLDEN[name].encode())
+    pub.put(codec.encode(GOLDEN[name]))
     sample = inbox.get()
     assert str(sample.key_expr) == key_of(run_keys)
     assert str(sample.encoding) == codec.encoding_of(GOLDEN[name])
@@ -116,7 +116,7 @@ def test_a_20_megabyte_weights_message_round_trips_by_put_and_by_get(
         f"layer{i}.weight": np.random.default_rng(i).standard_normal((1250, 1000)) for i in range(4)
     }
     weights = Weights(9, 9000, arrays, time_s=time.time())
-    data = weights.encode()
+    data = codec.encode(weights)
     assert len(data) > 20_000_000
     inbox = Inbox(sim, run_keys.weights)
     pub = learner.declare_publisher(
@@ -173,7 +173,7 @@ def test_clients_talk_only_through_the_router(
     inbox = Inbox(b, run_keys.status)
     pub = declare_publisher(a, "status", run_keys.status)
     wait_until(lambda: has_subscribers(pub), what="the status subscription")
-    pub.put(GOLDEN["LearnerStatus"].encode())
+    pub.put(codec.encode(GOLDEN["LearnerStatus"]))
     assert decode_sample(inbox.get()) == GOLDEN["LearnerStatus"]
 
 
@@ -182,7 +182,7 @@ def test_a_peer_and_a_client_meet_through_the_router(zenoh_session_factory, run_
     inbox = Inbox(client, run_keys.all_metrics)
     pub = declare_publisher(peer, "metrics", run_keys.metrics("sim", "sim-0"))
     wait_until(lambda: has_subscribers(pub), what="the metrics subscription")
-    pub.put(GOLDEN["Metrics"].encode())
+    pub.put(codec.encode(GOLDEN["Metrics"]))
     assert decode_sample(inbox.get()) == GOLDEN["Metrics"]
 
 
@@ -196,7 +196,7 @@ def test_two_runs_on_one_router_do_not_see_each_other(zenoh_session_factory, wai
     pub_b = declare_publisher(publisher, "experience", run_b.experience("sim-0"))
     wait_until(lambda: has_subscribers(pub_a), what="run a's subscription")
     assert not has_subscribers(pub_b)  # nobody subscribes to run b
-    data = GOLDEN["ExperienceBatch"].encode()
+    data = codec.encode(GOLDEN["ExperienceBatch"])
     pub_b.put(data)  # same session, link and priority as the next put: it would come first
     pub_a.put(data)
     sample = inbox_a.get()
@@ -225,7 +225,7 @@ def test_many_batches_from_concurrent_publishers_arrive_complete_and_in_order(
             rec.record(obs(), action=[0, 0], actor=0, rewards=[0.0], meta_reward=0.0,
                        terminated=False, truncated=False)  # fmt: skip
             if rec.pending == 8:
-                pub.put(rec.take().encode())
+                pub.put(codec.encode(rec.take()))
 
     threads = [threading.Thread(target=run_sim, args=(i, p)) for i, p in enumerate(pubs)]
     for t in threads:

@@ -30,7 +30,7 @@ GOLDEN = golden_messages()
 
 
 def wire(name):
-    data = GOLDEN[name].encode()
+    data = codec.encode(GOLDEN[name])
     if name in ("ExperienceBatch", "Weights"):
         return msgpack.unpackb(data, raw=False)
     return json.loads(data)
@@ -72,17 +72,17 @@ def test_unknown_fields_are_ignored_at_every_level():
     obj = wire("ExperienceBatch")
     obj["future_field"] = {"anything": [1, 2, 3]}
     obj["rewards"]["future_attribute"] = "x"
-    got = ExperienceBatch.decode(pack("ExperienceBatch", obj))
+    got = codec.decode(ExperienceBatch, pack("ExperienceBatch", obj))
     assert np.array_equal(got.rewards, GOLDEN["ExperienceBatch"].rewards)
     status = wire("LearnerStatus")
     status["new_counter"] = 5
-    assert LearnerStatus.decode(pack("LearnerStatus", status)) == GOLDEN["LearnerStatus"]
+    assert codec.decode(LearnerStatus, pack("LearnerStatus", status)) == GOLDEN["LearnerStatus"]
 
 
 def test_status_from_a_sender_without_episodes_decodes_with_none():
     status = wire("LearnerStatus")
     del status["episodes"]  # optional: added within v1, older senders leave it out
-    got = LearnerStatus.decode(pack("LearnerStatus", status))
+    got = codec.decode(LearnerStatus, pack("LearnerStatus", status))
     assert got.episodes is None
     assert got.update_count == GOLDEN["LearnerStatus"].update_count
 
@@ -259,8 +259,8 @@ def test_experience_malformed_case_names_the_field(case):
 
 
 def test_a_message_of_another_type_is_rejected_by_its_schema():
-    rejects(ExperienceBatch, GOLDEN["Weights"].encode(), "ExperienceBatch.schema")
-    rejects(Metrics, GOLDEN["LearnerStatus"].encode(), "Metrics.schema")
+    rejects(ExperienceBatch, codec.encode(GOLDEN["Weights"]), "ExperienceBatch.schema")
+    rejects(Metrics, codec.encode(GOLDEN["LearnerStatus"]), "Metrics.schema")
 
 
 def test_not_a_map_at_the_top_level():
@@ -276,18 +276,20 @@ def test_msgpack_extension_types_are_refused():
 
 
 def test_truncated_and_trailing_bytes_are_rejected():
-    data = GOLDEN["ExperienceBatch"].encode()
+    data = codec.encode(GOLDEN["ExperienceBatch"])
     rejects(ExperienceBatch, data[:-1], "ExperienceBatch", "well-formed msgpack")
     rejects(ExperienceBatch, data + b"\xc0", "ExperienceBatch", "well-formed msgpack")
 
 
 def test_oversized_messages_are_rejected_before_parsing():
-    data = GOLDEN["ExperienceBatch"].encode()
+    data = codec.encode(GOLDEN["ExperienceBatch"])
     small = Limits(max_bulk_bytes=len(data) - 1, max_json_bytes=10)
     rejects(ExperienceBatch, data, "ExperienceBatch", f"at most {len(data) - 1} bytes", small)
-    rejects(LearnerStatus, GOLDEN["LearnerStatus"].encode(), "LearnerStatus", "at most 10", small)
+    rejects(
+        LearnerStatus, codec.encode(GOLDEN["LearnerStatus"]), "LearnerStatus", "at most 10", small
+    )
     with pytest.raises(ProtocolError, match="at most"):
-        GOLDEN["Weights"].encode(Limits(max_bulk_bytes=100))
+        codec.encode(GOLDEN["Weights"], Limits(max_bulk_bytes=100))
 
 
 def test_huge_announced_lengths_do_not_allocate():
@@ -298,7 +300,7 @@ def test_huge_announced_lengths_do_not_allocate():
 
 def test_counts_over_the_limits_are_rejected():
     limits = Limits(max_transitions=1, max_frames=2, max_frame_stack=2, max_actors=3)
-    data = GOLDEN["ExperienceBatch"].encode()
+    data = codec.encode(GOLDEN["ExperienceBatch"])
     rejects(ExperienceBatch, data, "ExperienceBatch.frame_ids", "at most 2 frames", limits)
     limits = Limits(max_transitions=1)
     rejects(ExperienceBatch, data, "ExperienceBatch.stack", "at most 1 transitions", limits)
@@ -311,7 +313,7 @@ def test_encode_refuses_what_decode_would_reject():
     bad = copy.copy(good)
     object.__setattr__(bad, "rewards", np.array([[np.nan, 0, 0, 0], [0, 0, 0, 0]], np.float32))
     with pytest.raises(ProtocolError, match=r"ExperienceBatch\.rewards\[0, 0\]"):
-        bad.encode()
+        codec.encode(bad)
 
 
 def test_float_where_an_integer_index_belongs_is_refused_at_construction():
@@ -393,7 +395,7 @@ def test_weights_malformed_case_names_the_field(case):
 def test_too_many_weight_arrays_are_rejected():
     rejects(
         Weights,
-        GOLDEN["Weights"].encode(),
+        codec.encode(GOLDEN["Weights"]),
         "Weights.arrays",
         "at most 2",
         Limits(max_weight_arrays=2),
@@ -563,7 +565,7 @@ def test_json_that_is_not_strict_json_is_rejected(data):
 
 
 def test_too_many_metrics_are_rejected():
-    data = GOLDEN["Metrics"].encode()
+    data = codec.encode(GOLDEN["Metrics"])
     rejects(Metrics, data, "Metrics", "at most 4 counters and gauges", Limits(max_metrics=4))
 
 

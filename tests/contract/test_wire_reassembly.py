@@ -10,6 +10,7 @@ from collections import deque
 import numpy as np
 import pytest
 
+from protocol.codec import decode, encode
 from protocol.errors import ProtocolError
 from protocol.messages import ExperienceBatch
 from protocol.reassembly import FrameStore, Reassembler
@@ -61,7 +62,7 @@ def run_episodes(rec, camera, lengths, batch_every, on_batch):
             seen.append((obs, nxt))
             obs = nxt
             if rec.pending >= batch_every or last:
-                on_batch(ExperienceBatch.decode(rec.take().encode()))
+                on_batch(decode(ExperienceBatch, encode(rec.take())))
     return seen
 
 

@@ -20,8 +20,8 @@ def test_decode_of_encode_is_the_same_message(cls):
     @SETTINGS
     @given(STRATEGIES[cls])
     def roundtrip(msg):
-        data = msg.encode()
-        assert_same_message(cls.decode(data), msg)
+        data = codec.encode(msg)
+        assert_same_message(codec.decode(cls, data), msg)
         assert codec.decode_any(data, codec.encoding_of(cls)).SCHEMA == cls.SCHEMA
 
     roundtrip()
@@ -31,7 +31,8 @@ def test_encoding_is_deterministic():
     @SETTINGS
     @given(STRATEGIES[ExperienceBatch])
     def same_bytes(msg):
-        assert msg.encode() == ExperienceBatch.decode(msg.encode()).encode()
+        data = codec.encode(msg)
+        assert data == codec.encode(codec.decode(ExperienceBatch, data))
 
     same_bytes()
 
@@ -47,17 +48,17 @@ def test_weights_checksum_covers_names_shapes_and_values():
 
 def test_decoded_arrays_are_zero_copy_read_only_views():
     w = Weights(1, 0, {"a": np.ones((100, 100))})
-    got = Weights.decode(w.encode())
+    got = codec.decode(Weights, codec.encode(w))
     assert not got.arrays["a"].flags.writeable
     assert np.array(got.arrays["a"]).flags.writeable
 
 
 def test_non_finite_gauges_travel_as_null():
     m = Metrics("learner", "0", "run", 1.0, {}, {"loss": float("nan"), "q": float("inf"), "x": 2})
-    assert Metrics.decode(m.encode()).gauges == {"loss": None, "q": None, "x": 2}
+    assert codec.decode(Metrics, codec.encode(m)).gauges == {"loss": None, "q": None, "x": 2}
 
 
 def test_float64_inputs_are_narrowed_to_the_wire_float32():
     w = Weights(1, 0, {"a": np.array([0.1], dtype=np.float64)})
     assert w.arrays["a"].dtype == np.float32
-    assert Weights.decode(w.encode()).arrays["a"][0] == np.float32(0.1)
+    assert codec.decode(Weights, codec.encode(w)).arrays["a"][0] == np.float32(0.1)

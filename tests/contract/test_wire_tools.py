@@ -9,7 +9,7 @@ from make_golden import golden_messages
 
 from protocol import check, show
 from protocol.check import Checker
-from protocol.codec import encoding_of
+from protocol.codec import encode, encoding_of
 from protocol.keys import Keys
 from protocol.messages import ExperienceBatch, Weights
 from protocol.recorder import ExperienceRecorder
@@ -20,7 +20,7 @@ GOLDEN = {type(m).__name__: m for m in golden_messages().values()}
 
 
 def item(key, msg=None, payload=None, encoding=None):
-    return TapItem(time.time(), key, encoding or encoding_of(msg), payload or msg.encode(), "put")
+    return TapItem(time.time(), key, encoding or encoding_of(msg), payload or encode(msg), "put")
 
 
 def batches(n, sim="sim-0", k=2):
@@ -120,7 +120,7 @@ def publish_when_heard(session, run_keys, stream, key, messages):
     while not has_subscribers(pub) and time.monotonic() < deadline:
         time.sleep(0.005)
     for m in messages:
-        pub.put(m.encode())
+        pub.put(encode(m))
 
 
 def tool_args(run_keys, endpoint, *extra):

@@ -19,6 +19,7 @@ from e2e_support import SMOKE, START_S, Observer, Router, System, endpoint, wait
 
 from agents.common.weights import export_weights
 from agents.registry import algorithm
+from protocol.codec import encode
 from protocol.messages import EvalResult, ExplorationControl, LearnerStatus, Weights
 from protocol.recorder import ExperienceRecorder
 from protocol.streams import zenoh_encoding
@@ -42,7 +43,7 @@ def batches(sim: str, n: int, *, sensors: int = 6, rewards: int = 4) -> list[byt
             rec.record({"sensors": rng.random(sensors)}, action=rng.uniform(-5, 5, 2),
                        actor=1, rewards=rng.random(rewards), meta_reward=0.0,
                        terminated=False, truncated=False)  # fmt: skip
-        out.append(rec.take().encode())
+        out.append(encode(rec.take()))
     return out
 
 
@@ -93,8 +94,8 @@ def junk_experience(rng) -> list[tuple[str, str, bytes, str | None]]:
 
 def junk_weights(rng, arrays: dict[str, np.ndarray]) -> list[tuple[str, bytes, str]]:
     """(encoding, payload, the simulators' and evaluator's reason) for the weights key."""
-    good = Weights(10**9, 0, arrays).encode()
-    stale = Weights(1, 0, {k: a + 1.0 for k, a in arrays.items()}).encode()
+    good = encode(Weights(10**9, 0, arrays))
+    stale = encode(Weights(1, 0, {k: a + 1.0 for k, a in arrays.items()}))
     name = next(iter(arrays))
     wrong = {**arrays, name: np.zeros((3, 3), np.float32)}
     missing = {k: a for k, a in arrays.items() if k != name}
@@ -106,8 +107,8 @@ def junk_weights(rng, arrays: dict[str, np.ndarray]) -> list[tuple[str, bytes, s
         (100, lambda i: edit(good, lambda d: d.update(schema="hddpg.v2.Weights")),
          "Weights.schema"),
         (150, lambda i: stale, "stale"),
-        (150, lambda i: Weights(10**9 + i, 0, wrong).encode(), "arrays"),
-        (100, lambda i: Weights(10**9 + i, 0, missing).encode(), "arrays"),
+        (150, lambda i: encode(Weights(10**9 + i, 0, wrong)), "arrays"),
+        (100, lambda i: encode(Weights(10**9 + i, 0, missing)), "arrays"),
     ]  # fmt: skip
     out = [(WEIGHTS_ENC, make(i), reason) for n, make, reason in kinds for i in range(n)]
     return out + [("application/json;hddpg.v1.Weights", good, "encoding")] * 100
@@ -117,8 +118,8 @@ def junk_control(rng) -> list[tuple[bytes, str]]:
     """(payload, the simulators' reason) for the control key."""
 
     def control(**kw) -> bytes:
-        return ExplorationControl(**{"version": 10**9, "sigma": (0.1,) * 4, "epsilon": 0.5,
-                                     **kw}).encode()  # fmt: skip
+        return encode(ExplorationControl(**{"version": 10**9, "sigma": (0.1,) * 4,
+                                            "epsilon": 0.5, **kw}))  # fmt: skip
 
     good = control()
     kinds = [
@@ -134,7 +135,7 @@ def junk_control(rng) -> list[tuple[bytes, str]]:
 
 
 def junk_status(rng) -> list[tuple[bytes, str]]:
-    good = LearnerStatus(0, 0, 10**9, 0, True, 10**9).encode()
+    good = encode(LearnerStatus(0, 0, 10**9, 0, True, 10**9))
     return [(rng.bytes(int(rng.integers(1, 300))), "LearnerStatus")] * 150 + [
         (good.replace(b"hddpg.v1", b"hddpg.v2"), "LearnerStatus.schema")
     ] * 100

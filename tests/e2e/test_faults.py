@@ -24,6 +24,7 @@ from e2e_support import (
     wait_for,
 )
 
+from protocol.codec import encode
 from protocol.recorder import ExperienceRecorder
 from protocol.streams import declare_publisher, has_subscribers
 from services.learner.checkpoint import load_newest
@@ -51,7 +52,7 @@ def send_with_a_gap(session, run: str) -> int:
                        truncated=False)  # fmt: skip
         batches.append(rec.take())
     for i in (0, 1, 3):
-        pub.put(batches[i].encode())
+        pub.put(encode(batches[i]))
     return 3
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from agents.common.acting import Decision
+from protocol.codec import encode
 from services.evaluator.plots import plot_learning_curves, read_eval_log
 from services.evaluator.service import next_target
 from services.evaluator.testing import (
@@ -113,8 +114,8 @@ def test_learning_curves_are_drawn_from_the_eval_log(tmp_path):
         eps = [
             Episode(reward=-0.1 + i, steps=10, event="time_limit", task_reward=i) for _ in range(10)
         ]
-        lines.append(basic_result([eps, eps], ("forward", "left"), done).encode())
-        lines.append(compound_result(eps, done).encode())
+        lines.append(encode(basic_result([eps, eps], ("forward", "left"), done)))
+        lines.append(encode(compound_result(eps, done)))
     log.write_bytes(b"\n".join(lines) + b"\nnot json\n")
     results = read_eval_log(log)
     assert [r["global_episode"] for r in results] == [0, 0, 100, 100, 200, 200]

@@ -11,6 +11,7 @@ import pytest
 
 from agents.registry import algorithm
 from hddpg.config import load_toml
+from protocol.codec import decode, encode
 from protocol.messages import ExperienceBatch
 from protocol.recorder import ExperienceRecorder
 from services.config import experiment_from_mapping
@@ -63,7 +64,7 @@ def test_experience_from_a_real_simulator_trains_and_tests_the_algorithm(config)
             policy.begin_episode()
             rec.begin_episode(obs)
         if rec.pending >= 8:
-            core.ingest(ExperienceBatch.decode(rec.take().encode()))
+            core.ingest(decode(ExperienceBatch, encode(rec.take())))
     updates = 0
     while core.may_update():
         losses = core.update()

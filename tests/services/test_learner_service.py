@@ -9,6 +9,7 @@ import pytest
 from service_testing import Inbox, ServiceThread, make_context
 
 from agents.hddpg.exploration import ou_sigma
+from protocol.codec import encode
 from protocol.messages import EvalResult, ExplorationControl, LearnerStatus, Metrics, Weights
 from protocol.recorder import ExperienceRecorder
 from protocol.streams import declare_publisher, get_latest, has_subscribers
@@ -44,7 +45,7 @@ class FakeSim:
         return self.rec.take()
 
     def send(self, msg):
-        self.pub.put(msg.encode())
+        self.pub.put(encode(msg))
         self.sent += len(msg)
 
 
@@ -100,7 +101,7 @@ def test_learner_learns_at_u_within_credit_and_counts_what_it_refuses(
     other = FakeSim(session, keys, name="other")
     other.rec.sim = "impostor"
     wait_until(lambda: has_subscribers(other.pub), what="learner subscribed")
-    other.pub.put(other.batch(8).encode())
+    other.pub.put(encode(other.batch(8)))
     sim.rec.next_seq += 2  # two batches "lost"
     sim.send(sim.batch(8))
     m = metrics.get(
@@ -124,7 +125,7 @@ def test_learner_learns_at_u_within_credit_and_counts_what_it_refuses(
     wait_until(lambda: has_subscribers(eval_pub), what="learner subscribed to eval")
     p = (0.9, 0.5, 0.1, -0.2)
     eval_pub.put(
-        EvalResult("basic", 10, 3, 100, 40, 0.3, 0.1, 10.0, actor_reward_per_action=p).encode()
+        encode(EvalResult("basic", 10, 3, 100, 40, 0.3, 0.1, 10.0, actor_reward_per_action=p))
     )
     ctl = control.get(
         where=lambda c: isinstance(c, ExplorationControl) and c.eval_global_episode == 40

@@ -8,6 +8,7 @@ import numpy as np
 from service_testing import Inbox, ServiceThread, make_context
 
 from agents.registry import algorithm
+from protocol.codec import encode
 from protocol.messages import ExperienceBatch, ExplorationControl, LearnerStatus, Metrics, Weights
 from protocol.streams import LatchedPublisher, declare_publisher, has_subscribers
 from services.runtime import Members
@@ -15,7 +16,7 @@ from services.sim.service import SimService
 
 
 def status(inserted: int, limit: int, version: int) -> bytes:
-    return LearnerStatus(0, inserted, limit, inserted, True, version).encode()
+    return encode(LearnerStatus(0, inserted, limit, inserted, True, version))
 
 
 def sim_metrics(inbox: Inbox, **want) -> Metrics:

@@ -11,6 +11,7 @@ from rich.console import Console
 
 from hddpg.config import load_toml
 from hddpg.errors import ConfigError
+from protocol.codec import encode
 from protocol.messages import EvalResult, Metrics
 from protocol.tap import TapItem
 from services.up import LiveState, connect_endpoint, render, resolve_run, summary_line
@@ -18,7 +19,7 @@ from services.watch import format_alive, format_message
 
 
 def item(msg, key="hddpg/v1/r/metrics/learner/0") -> TapItem:
-    return TapItem(0.0, key, "", msg.encode(), "put")
+    return TapItem(0.0, key, "", encode(msg), "put")
 
 
 LEARNER = Metrics(
@@ -73,9 +74,9 @@ def test_the_view_shows_a_simulator_whose_token_went_as_gone():
 
 
 def test_watch_prints_one_line_per_message():
-    line = format_message("hddpg/v1/r/metrics/learner/0", json.loads(LEARNER.encode()))
+    line = format_message("hddpg/v1/r/metrics/learner/0", json.loads(encode(LEARNER)))
     assert line.startswith("r learner/0") and "updates=1234" in line
-    line = format_message("hddpg/v1/r/eval/0", json.loads(EVAL.encode()))
+    line = format_message("hddpg/v1/r/eval/0", json.loads(encode(EVAL)))
     assert "compound @ episode 50" in line and "success 40%" in line
 
 
@@ -129,7 +130,7 @@ def test_the_view_and_watch_show_network_health_and_warn_of_a_dead_layer():
     assert "health alive: conv1 100% meta_fc1 0%" in text
     assert "choices 0%/0%/100%/0%" in text
     assert "WARNING: meta_fc1 dead (0% of units alive); meta_q blind" in text
-    line = format_message("hddpg/v1/r/metrics/learner/0", json.loads(sick.encode()))
+    line = format_message("hddpg/v1/r/metrics/learner/0", json.loads(encode(sick)))
     assert "health alive: conv1 100%" in line and "WARNING: meta_fc1 dead" in line
     healthy = {**SICK, "health.alive.meta_fc1": 0.5, "health.meta_q.advantage_spread": 0.2}
     state.take(item(Metrics("learner", "0", "r", 2.0, gauges=healthy)))
