@@ -9,6 +9,7 @@ deployment overrides them with ``--zenoh-listen`` / ``--zenoh-connect``.
 import json
 import queue
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -150,6 +151,39 @@ def test_tls_router_and_client_configs_talk_and_an_unknown_ca_is_refused(
         open_session(SessionConfig(mode="client", connect=(endpoint.replace("tls/", "tcp/"),)))
 
 
+def acl_router(directory, opened, edits=()):
+    """The shipped access-control router on a free port, with ``edits`` (old, new) applied."""
+    text = Path(localized("router_acl.json5", directory)).read_text()
+    for old, new in edits:
+        assert old in text or new in text, f"the ACL example no longer contains {old!r}"
+        text = text.replace(old, new)
+    path = Path(directory) / "router_acl_edited.json5"
+    path.write_text(text)
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    opened.append(open_session(SessionConfig(config_file=str(path), listen=(endpoint,))))
+    return endpoint
+
+
+def received_until(inbox, wanted, timeout_s=20.0):
+    """Every (key, payload) from ``inbox`` until all of ``wanted`` have arrived (or time out)."""
+    seen, deadline = [], time.monotonic() + timeout_s
+    while not set(wanted) <= set(seen):
+        left = deadline - time.monotonic()
+        if left <= 0:
+            pytest.fail(f"timed out waiting for {sorted(set(wanted) - set(seen))}; got {seen}")
+        try:
+            sample = inbox.get(timeout=left)
+        except queue.Empty:
+            continue
+        seen.append((str(sample.key_expr), sample.payload.to_bytes()))
+    return seen
+
+
+def router_round_trip(session, key="hddpg/v1/acl/alive/**"):
+    """Returns once the router has answered ``session``: what it sent before was processed."""
+    list(session.liveliness().get(key, timeout=10))
+
+
 def test_access_control_lets_each_role_do_only_its_part(credentials, wait_until, opened):
     endpoint = start_router("router_acl.json5", credentials, opened)
     client_file = str(CONFIGS / "client_usrpwd.json5")
@@ -163,21 +197,21 @@ def test_access_control_lets_each_role_do_only_its_part(credentials, wait_until,
     viewer_pub = viewer.declare_publisher("hddpg/v1/acl/experience/sim-0")
     wait_until(lambda: has_subscribers(sim_pub), what="the learner's subscription at the sim")
     assert not has_subscribers(viewer_pub)  # the router hides the learner from a viewer
-    viewer.put("hddpg/v1/acl/experience/sim-0", b"from-viewer")  # and denies its put
-    sim_pub.put(b"from-sim")  # sent after the viewer's, over the same router
-    assert got.get(timeout=10).payload.to_bytes() == b"from-sim"
-    assert got.empty()
+    viewer.put("hddpg/v1/acl/experience/sim-0", b"from-viewer")  # and denies its put:
+    router_round_trip(viewer)  # the router has handled the viewer's put before it answers,
+    sim_pub.put(b"from-sim")  # so a delivered viewer put would reach the learner first
+    experience = "hddpg/v1/acl/experience/sim-0"
+    seen = received_until(got, [(experience, b"from-sim")])
+    assert seen == [(experience, b"from-sim")]
     sim_metrics = sim.declare_publisher("hddpg/v1/acl/metrics/sim/sim-0")
     wait_until(lambda: has_subscribers(sim_metrics), what="the viewer's subscription at the sim")
     sim_metrics.put(b"sim-metrics")
     assert viewer_got.get(timeout=10).payload.to_bytes() == b"sim-metrics"
-    sim_weights = sim.declare_publisher("hddpg/v1/acl/weights")
-    assert not has_subscribers(sim_weights)  # a sim cannot publish weights ...
     sim_got = queue.Queue()
     sim.declare_subscriber("hddpg/v1/acl/weights", sim_got.put)
     learner_weights = learner.declare_publisher("hddpg/v1/acl/weights")
     wait_until(lambda: has_subscribers(learner_weights), what="the sim's weights subscription")
-    learner_weights.put(b"weights-v1")  # ... but receives the learner's
+    learner_weights.put(b"weights-v1")  # a sim receives the learner's weights
     assert sim_got.get(timeout=10).payload.to_bytes() == b"weights-v1"
     learner.declare_queryable(
         "hddpg/v1/acl/weights/latest", lambda q: q.reply("hddpg/v1/acl/weights/latest", b"latest")
@@ -195,3 +229,79 @@ def test_access_control_lets_each_role_do_only_its_part(credentials, wait_until,
         what="a reply from weights/latest",
     )
     assert replies[0] == b"latest"
+
+
+# An attacker who knows a learner listens on weights: the router tells sims of weights
+# subscribers (as the open router does), so a sim's weights publisher matches and sends.
+TELL_SIMS_OF_WEIGHTS_LISTENERS = (
+    '"hddpg/v1/*/experience/*", "hddpg/v1/*/metrics/**",\n',
+    '"hddpg/v1/*/experience/*", "hddpg/v1/*/metrics/**", "hddpg/v1/*/weights",\n',
+)
+# The mistake these tests must catch: the sims' publish rule also covering weights.
+LET_SIMS_PUT_WEIGHTS = (
+    'key_exprs: ["hddpg/v1/*/experience/*", "hddpg/v1/*/metrics/sim/*"',
+    'key_exprs: ["hddpg/v1/*/weights", "hddpg/v1/*/experience/*", "hddpg/v1/*/metrics/sim/*"',
+)
+
+
+def forged_weights_attempt(directory, opened, wait_until, edits):
+    """A simulator identity puts forged weights while a learner-rights session listens.
+
+    Returns what the listener received by the time two later messages that must arrive
+    have arrived: the sim's own experience put (the sim is connected and allowed its own
+    part) and the learner's real weights on the same key, put only after the router has
+    answered the sim, so a forgery the router let through is ahead of it on the way.
+    """
+    endpoint = acl_router(directory, opened, edits)
+    client_file = str(CONFIGS / "client_usrpwd.json5")
+    listener = opened.add(client(client_file, endpoint, "learner", "learner-secret"))
+    learner = opened.add(client(client_file, endpoint, "learner", "learner-secret"))
+    sim = opened.add(client(client_file, endpoint, "sim", "sim-secret"))
+    weights, experience = "hddpg/v1/acl/weights", "hddpg/v1/acl/experience/sim-0"
+    got = queue.Queue()
+    listener.declare_subscriber(weights, got.put)
+    listener.declare_subscriber("hddpg/v1/acl/experience/*", got.put)
+    sim_experience = sim.declare_publisher(experience)
+    sim_weights = sim.declare_publisher(weights)
+    learner_weights = learner.declare_publisher(weights)
+    wait_until(lambda: has_subscribers(sim_experience), what="the listener seen at the sim")
+    wait_until(lambda: has_subscribers(learner_weights), what="the listener seen at the learner")
+    if TELL_SIMS_OF_WEIGHTS_LISTENERS in edits:
+        wait_until(lambda: has_subscribers(sim_weights), what="the weights listener at the sim")
+    sim_weights.put(b"forged-by-publisher")
+    sim.put(weights, b"forged-by-session-put")
+    sim_experience.put(b"sim-experience-after-forgery")
+    router_round_trip(sim)  # the router has handled the forged puts: a forwarded one is
+    learner_weights.put(b"learner-weights")  # queued to the listener before this, same key
+    return received_until(
+        got, [(experience, b"sim-experience-after-forgery"), (weights, b"learner-weights")]
+    )
+
+
+FORGED = {b"forged-by-publisher", b"forged-by-session-put"}
+
+
+@pytest.mark.parametrize(
+    "edits",
+    [(), (TELL_SIMS_OF_WEIGHTS_LISTENERS,)],
+    ids=["shipped-config", "sim-knows-the-listener"],
+)
+def test_a_simulator_cannot_publish_weights_under_access_control(
+    credentials, wait_until, opened, edits
+):
+    seen = forged_weights_attempt(credentials, opened, wait_until, edits)
+    assert ("hddpg/v1/acl/weights", b"learner-weights") in seen  # the learner's put is delivered
+    assert not FORGED & {payload for _, payload in seen}, seen  # the simulator's is not
+
+
+@pytest.mark.parametrize(
+    "edits",
+    [(LET_SIMS_PUT_WEIGHTS, TELL_SIMS_OF_WEIGHTS_LISTENERS)],
+    ids=["sims-allowed-to-put-weights"],
+)
+def test_the_forged_weights_check_sees_a_forgery_when_the_rules_let_it_through(
+    credentials, wait_until, opened, edits
+):
+    """The check above can fail: with the sims' publish rule widened, the forgery arrives."""
+    seen = forged_weights_attempt(credentials, opened, wait_until, edits)
+    assert {payload for _, payload in seen} >= FORGED, seen
