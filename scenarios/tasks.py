@@ -25,10 +25,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
-
-from services.sim.robot import Pose2D
 
 MOVING_MPS = 0.05
 STRAIGHT_DPS = 5.0
@@ -39,6 +38,17 @@ FAST_TURN_DPS = 25.0
 INCOMPETENT = "incompetent"
 
 
+class Pose(Protocol):
+    """Where the robot stands on the floor (``services.sim.robot.Pose2D`` is one)."""
+
+    @property
+    def x_m(self) -> float: ...
+    @property
+    def y_m(self) -> float: ...
+    @property
+    def yaw_rad(self) -> float: ...
+
+
 @dataclass(frozen=True)
 class Motion:
     """What the robot did over one step."""
@@ -47,7 +57,7 @@ class Motion:
     yaw_rate_dps: float  # + = counter-clockwise (left)
 
 
-def measure_motion(before: Pose2D, after: Pose2D, duration_s: float) -> Motion:
+def measure_motion(before: Pose, after: Pose, duration_s: float) -> Motion:
     """Motion between two poses: displacement along the mean heading, and the heading
     change (wrapped to +-180°), both per second. Exact for the arcs a skid-steer robot
     drives within a step as long as it turns less than 180° per step (it turns at most

@@ -27,15 +27,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.common.spec import ObsSpec
 from agents.registry import algorithm, load_config
 from hddpg.config import dump_toml, from_mapping, load_toml
 from hddpg.errors import ConfigError
 from protocol.keys import validate_name
 from protocol.limits import Limits
 from protocol.session import SessionConfig
-from services.sim.config import EnvConfig
-from services.sim.registry import COMPOUND_SCENARIOS, scenario_name
+from scenarios.catalogue import COMPOUND_SCENARIOS, EnvSpec, env_spec, scenario_name
+from scenarios.config import EnvConfig
 
 TABLES = ("run", "agent", "env", "learner", "sim", "evaluator", "zenoh", "limits")
 
@@ -199,26 +198,6 @@ class AgentSettings:
 
 
 @dataclass(frozen=True)
-class EnvSpec:
-    """What the environment of an experiment looks like (read from a built env)."""
-
-    task_names: tuple[str, ...]
-    frame_stack: int
-    image: bool
-    sensor_dim: int
-    max_steps: int
-
-    @property
-    def obs_spec(self) -> ObsSpec:
-        return ObsSpec(frame_stack=self.frame_stack, image=self.image, sensor_dim=self.sensor_dim)
-
-    @property
-    def wire_frame_stack(self) -> int:
-        """k on the wire: 0 in the image-free variant (no frames are sent)."""
-        return self.frame_stack if self.image else 0
-
-
-@dataclass(frozen=True)
 class Experiment:
     """One experiment file, parsed and checked."""
 
@@ -339,7 +318,7 @@ def experiment_from_mapping(
         source=source,
     )
     if resolve_env:
-        exp = dataclasses.replace(exp, env_spec=read_env_spec(exp.env))
+        exp = dataclasses.replace(exp, env_spec=env_spec(exp.env.scenario, exp.env.config))
         check_fits(exp)
     return exp
 
@@ -371,25 +350,6 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
             parsed = value.strip()  # a bare word: a string
         data.setdefault(table, {})[name] = parsed
     return data
-
-
-def read_env_spec(env: EnvSettings) -> EnvSpec:
-    """Build the scenario's env once (≈ 50-400 ms) and read its task names and shapes."""
-    from services.sim.registry import make_env
-
-    e = make_env(env.scenario, env.config)
-    try:
-        u = e.unwrapped
-        sensors = e.observation_space["sensors"].shape[0]
-        return EnvSpec(
-            task_names=tuple(u.task_names),
-            frame_stack=int(u.frame_stack),
-            image=bool(env.config.image),
-            sensor_dim=int(sensors),
-            max_steps=int(u.max_steps),
-        )
-    finally:
-        e.close()
 
 
 def check_fits(exp: Experiment) -> None:

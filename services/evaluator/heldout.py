@@ -60,7 +60,7 @@ def checkpoint_weights(folder: RunFolder, exp: Any, sequence: int) -> dict[str, 
         have = ", ".join(str(s) for s in sorted(found)) or "none"
         raise ConfigError(f"--checkpoint {sequence}: no such checkpoint (have: {have})")
     try:
-        ckpt = read_checkpoint(found[sequence])
+        ckpt = read_checkpoint(found[sequence], replay=False)
     except ValueError as e:
         raise ConfigError(f"--checkpoint {sequence}: {e}") from None
     learner = algorithm(exp.agent.algorithm).learner_cls(
@@ -146,8 +146,8 @@ def skill_motions(
     """What each actor does when forced to act alone, without noise: its mean action
     (thesis units) and the motion it produces (speed m/s, yaw rate °/s) — a skill that
     saturates at ±5 units shows here (1.1 m/s, ~245 °/s)."""
+    from scenarios import tasks
     from services.runtime import derive_seed
-    from services.sim import tasks
     from services.sim.physics import CONTROL_PERIOD_S
     from services.sim.robot import Pose2D
     from services.sim.units import thesis_to_env

@@ -2,7 +2,7 @@
 
 ``P3ATEnv`` owns the robot in a layout, the sensors and the episode bookkeeping; what a
 scenario changes is in hooks, in the style of gym-pybullet-drones: ``_make_layout``,
-``_task_names``, ``_start_ok``, ``_is_success``, ``_compute_obs``,
+``_start_ok``, ``_is_success``, ``_compute_obs``,
 ``_compute_reward_vector``, ``_compute_reward``, ``_compute_meta_reward``,
 ``_compute_terminated``, ``_compute_truncated``, ``_compute_info``. The basic-task envs
 are below; the compound scenarios are in scenarios.py.
@@ -32,8 +32,10 @@ from gymnasium import spaces
 
 from hddpg.config import from_mapping, to_mapping
 from hddpg.errors import ConfigError, HddpgError
-from services.sim import physics, tasks
-from services.sim.config import EnvConfig
+from scenarios import tasks
+from scenarios.catalogue import env_spec
+from scenarios.config import EnvConfig
+from services.sim import physics
 from services.sim.robot import Pose2D, pose_from
 from services.sim.sensors import IMAGE_SIZE, RANGE_MAX_M, Camera, RangeSensor, top_down
 from services.sim.units import THESIS_ACTION_MAX, env_to_thesis
@@ -85,9 +87,7 @@ class P3ATEnv(gym.Env):
         "render_modes": ["rgb_array"],
         "render_fps": round(1 / physics.CONTROL_PERIOD_S),
     }
-    scenario: ClassVar[str] = ""
-    default_frame_stack: ClassVar[int] = 3
-    default_max_steps: ClassVar[int] = 100
+    scenario: ClassVar[str] = ""  # its entry in scenarios.catalogue: tasks, shapes, S_max
 
     def __init__(
         self, config: EnvConfig | None = None, render_mode: str | None = None, **options: Any
@@ -97,9 +97,10 @@ class P3ATEnv(gym.Env):
             raise ConfigError(f"render_mode: expected None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
         self.config = resolve_config(config, options)
-        self.frame_stack = self.config.frame_stack or self.default_frame_stack
-        self.max_steps = self.config.max_steps or self.default_max_steps
-        self.task_names: tuple[str, ...] = self._task_names()
+        spec = env_spec(self.scenario, self.config)
+        self.frame_stack = spec.frame_stack
+        self.max_steps = spec.max_steps
+        self.task_names: tuple[str, ...] = spec.task_names
         self.layout: Layout = self._make_layout()
         self._world = World(self.layout)
         self.physics_client = self._world.client
@@ -126,9 +127,6 @@ class P3ATEnv(gym.Env):
     # --- hooks ---------------------------------------------------------------------------
     def _make_layout(self) -> Layout:
         return basic_layout()
-
-    def _task_names(self) -> tuple[str, ...]:
-        raise NotImplementedError
 
     def _start_ok(self, x_m: float, y_m: float, yaw_rad: float) -> bool:
         """Veto random starts beyond being free of obstacles (e.g. already succeeding)."""
@@ -287,8 +285,6 @@ class BasicTasksEnv(P3ATEnv):
     ``config.punishment`` in every element and ends the episode.
     """
 
-    task_set: ClassVar[str] = ""
-
     def __init__(
         self, config: EnvConfig | None = None, render_mode: str | None = None, **options: Any
     ) -> None:
@@ -299,9 +295,6 @@ class BasicTasksEnv(P3ATEnv):
             raise ConfigError(f"task: expected one of {', '.join(self.task_names)}, got {task!r}")
         self.task = task
         self.task_index = self.task_names.index(task)
-
-    def _task_names(self) -> tuple[str, ...]:
-        return tasks.task_names(self.task_set, self.config.incompetent_actor)
 
     def _compute_reward_vector(self, motion: tasks.Motion, event: str | None) -> np.ndarray:
         rewards = tasks.reward_vector(self.task_names, motion, self.np_random)
@@ -317,18 +310,15 @@ class Basic3Env(BasicTasksEnv):
     """§3.6: go straight, turn left, turn right."""
 
     scenario = "Basic3"
-    task_set = "basic3"
 
 
 class Basic6Env(BasicTasksEnv):
     """§4.5: forward, backward, forward-left/right, reverse-left/right."""
 
     scenario = "Basic6"
-    task_set = "basic6"
 
 
 class Basic12Env(BasicTasksEnv):
     """§3.7/§4.5: the twelve highly constrained tasks (0.18 / 0.22 m/s, 25 °/s)."""
 
     scenario = "Basic12"
-    task_set = "basic12"

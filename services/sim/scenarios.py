@@ -32,8 +32,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from hddpg.errors import ConfigError
-from services.sim import tasks
-from services.sim.config import EnvConfig
+from scenarios import tasks
+from scenarios.config import EnvConfig
 from services.sim.env import P3ATEnv
 from services.sim.robot import Pose2D, footprint_corners_m
 from services.sim.world import (
@@ -90,9 +90,6 @@ def escaped(layout: Layout, pose: Pose2D) -> bool:
 class CompoundEnv(P3ATEnv):
     """Base of the three compound scenarios: meta reward, the four skills' reward vector."""
 
-    default_frame_stack = 4
-    default_max_steps = 50
-
     def __init__(
         self, config: EnvConfig | None = None, render_mode: str | None = None, **options: Any
     ) -> None:
@@ -103,9 +100,6 @@ class CompoundEnv(P3ATEnv):
                 f"task: compound scenarios reward the meta task and take no task, "
                 f"got {self.config.task!r}"
             )
-
-    def _task_names(self) -> tuple[str, ...]:
-        return tasks.task_names(self.config.skills, self.config.incompetent_actor)
 
     def _compute_reward_vector(self, motion: tasks.Motion, event: str | None) -> np.ndarray:
         rewards = tasks.reward_vector(self.task_names, motion, self.np_random)

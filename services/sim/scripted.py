@@ -27,9 +27,9 @@ import math
 
 import numpy as np
 
-from services.sim.registry import scenario_name
+from scenarios.catalogue import scenario_name
+from scenarios.tasks import SKILL_ACTIONS, TASK_SETS
 from services.sim.robot import SWEEP_RADIUS_M, Pose2D
-from services.sim.tasks import SKILL_ACTIONS, TASK_SETS
 from services.sim.world import Doorway, GroundTruth, Layout
 
 SKILLS: tuple[str, ...] = TASK_SETS["skills4"]

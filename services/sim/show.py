@@ -11,7 +11,7 @@ returns them) with ``--algorithm`` (and optionally ``--agent-config``, a TOML ta
 that algorithm's config).
 
 ``Basic12`` writes ``DIR/basic12_skills.png``: the 12 basic tasks driven for 15 steps by
-their fixed ideal actions (services.sim.tasks), like Fig 4.4, with the reward each step
+their fixed ideal actions (scenarios.tasks), like Fig 4.4, with the reward each step
 earned on its own task.
 
     hddpg sim show all --out out/sim
@@ -29,7 +29,8 @@ from typing import Any
 import numpy as np
 
 from hddpg.errors import ConfigError
-from services.sim.registry import COMPOUND_SCENARIOS, make_env, scenario_name
+from scenarios.catalogue import COMPOUND_SCENARIOS, scenario_name
+from services.sim.registry import make_env
 from services.sim.world import Layout
 
 SKILLS_FIGURE = "Basic12"
@@ -287,7 +288,7 @@ def skills_figure(path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from services.sim import tasks
+    from scenarios import tasks
     from services.sim.units import thesis_to_env
 
     env = make_env("Basic12", image=False)

@@ -11,6 +11,7 @@ import pytest
 
 from agents.common.acting import Decision
 from protocol.codec import encode
+from scenarios.tasks import SKILL_ACTIONS
 from services.evaluator.plots import plot_learning_curves, read_eval_log
 from services.evaluator.service import next_target
 from services.evaluator.testing import (
@@ -24,7 +25,6 @@ from services.evaluator.testing import (
 )
 from services.sim import EnvConfig, make_env
 from services.sim.scripted import ScriptedController
-from services.sim.tasks import SKILL_ACTIONS
 
 EVALUATED = Evaluated(7, 300, 40, "ApproachObject", "0")
 

@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from services.sim import make_env, tasks
+from scenarios import tasks
+from scenarios.tasks import TASK_SETS, TASKS, Motion, measure_motion, reward_vector
+from services.sim import make_env
 from services.sim.robot import Pose2D
-from services.sim.tasks import TASK_SETS, TASKS, Motion, measure_motion, reward_vector
 
 STEPS = 8
 RNG = np.random.default_rng(0)
