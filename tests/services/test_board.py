@@ -1,0 +1,152 @@
+"""TensorBoard files (services/board.py), read back with TensorBoard's own reader: what
+each service's figures are called, the off switch, a resumed learner's purge, and the
+``hddpg board`` command line. The files a real run writes: tests/e2e/test_follow_and_replay.py."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from hddpg.errors import ConfigError
+from protocol.messages import EvalResult
+from services.board import (
+    Board,
+    board_command,
+    eval_scalars,
+    health_scalars,
+    learner_scalars,
+    writer_name,
+)
+from services.config import load_experiment
+from services.runs import RunFolder
+
+
+def read(path) -> EventAccumulator:
+    acc = EventAccumulator(str(path))
+    acc.Reload()
+    return acc
+
+
+def points(acc: EventAccumulator, tag: str) -> list[tuple[int, float]]:
+    return [(e.step, e.value) for e in acc.Scalars(tag)]
+
+
+def test_learner_figures_are_filed_by_family_at_the_update_count(tmp_path):
+    folder = RunFolder(tmp_path, "r1")
+    board = Board(folder, "learner")
+    for updates in (0, 10, 20):
+        counters = {"updates": updates, "episodes": updates // 10, "rejected_experience": 3}
+        gauges = {
+            "updates_per_s": 5.0 + updates,
+            "achieved_u": 0.5,
+            "replay_size": 100 + updates,
+            "policy_lag_versions_mean": 1.25,
+            "epsilon": 0.9,
+            "sigma_0": 0.2,
+            "sigma_3": 0.3,
+            "loss.meta_critic_loss": 0.01 * updates,
+            "q.q_mean_2": -1.5,
+            "health.alive.meta_fc1": 0.7,  # written when measured, not with the metrics
+            "credit": None,  # no value: no point
+        }
+        board.scalars(updates, learner_scalars(counters, gauges))
+    board.scalars(15, health_scalars({"alive.meta_fc1": 0.75, "meta_q.choice_0": 0.5}))
+    board.close()
+
+    acc = read(folder.path / "tb" / "learner")
+    tags = set(acc.Tags()["scalars"])
+    assert {
+        "learner/updates_per_s", "learner/achieved_u", "learner/replay_size",
+        "learner/policy_lag_versions_mean", "learner/episodes", "exploration/epsilon",
+        "exploration/sigma_0", "exploration/sigma_3", "loss/meta_critic_loss", "q/q_mean_2",
+        "health/alive.meta_fc1", "health/meta_q.choice_0",
+    } == tags  # fmt: skip
+    assert points(acc, "learner/updates_per_s") == [(0, 5.0), (10, 15.0), (20, 25.0)]
+    assert points(acc, "learner/episodes") == [(0, 0.0), (10, 1.0), (20, 2.0)]
+    assert points(acc, "health/alive.meta_fc1") == [(15, 0.75)]
+    assert points(acc, "loss/meta_critic_loss")[-1] == (20, pytest.approx(0.2))
+
+
+def test_a_test_result_is_filed_at_its_global_episode_with_each_actors_score(tmp_path):
+    basic = EvalResult(
+        kind="basic", episodes=10, weights_version=3, update_count=300, global_episode=40,
+        reward_mean=0.5, reward_std=0.25, steps_mean=9.0,
+        actor_reward_per_action=(0.25, 0.75),
+        details={"fwd.reward_per_action": 0.25, "fwd.crash_rate": 0.5},
+    )  # fmt: skip
+    compound = EvalResult(
+        kind="compound", episodes=10, weights_version=3, update_count=300, global_episode=40,
+        reward_mean=2.5, reward_std=1.5, steps_mean=7.0, success_rate=0.3,
+        details={"crash_rate": 0.2},
+    )  # fmt: skip
+    folder = RunFolder(tmp_path, "r1")
+    board = Board(folder, "evaluator")
+    board.scalars(40, eval_scalars(basic, ("fwd", "left")))
+    board.scalars(40, eval_scalars(compound))
+    board.close()
+
+    acc = read(folder.path / "tb" / "evaluator")
+    assert points(acc, "basic/fwd/reward_per_action") == [(40, 0.25)]
+    assert points(acc, "basic/left/reward_per_action") == [(40, 0.75)]
+    assert points(acc, "basic/fwd/crash_rate") == [(40, 0.5)]
+    assert points(acc, "compound/success_rate") == [(40, pytest.approx(0.3))]
+    assert points(acc, "compound/reward_std") == [(40, 1.5)]
+    assert points(acc, "compound/steps_mean") == [(40, 7.0)]
+    assert points(acc, "compound/crash_rate") == [(40, pytest.approx(0.2))]
+    assert points(acc, "compound/update_count") == [(40, 300.0)]
+
+
+def test_a_resumed_learner_purges_the_points_past_its_checkpoint(tmp_path):
+    folder = RunFolder(tmp_path, "r1")
+    first = Board(folder, "learner")
+    for step in range(0, 100, 10):
+        first.scalars(step, {"learner/x": 1.0})
+    first.close()
+    resumed = Board(folder, "learner", purge_step=50)  # the checkpoint was at update 50
+    for step in range(50, 80, 10):
+        resumed.scalars(step, {"learner/x": 2.0})
+    resumed.close()
+
+    got = points(read(folder.path / "tb" / "learner"), "learner/x")
+    assert got == [(0, 1.0), (10, 1.0), (20, 1.0), (30, 1.0), (40, 1.0),
+                   (50, 2.0), (60, 2.0), (70, 2.0)]  # fmt: skip
+
+
+def test_tensorboard_off_in_the_experiment_writes_nothing(tmp_path):
+    exp = load_experiment("configs/smoke.toml", overrides=["run.tensorboard=false"])
+    assert exp.run.tensorboard is False
+    assert load_experiment("configs/smoke.toml").run.tensorboard is True
+    board = Board(RunFolder(tmp_path, "r1"), "sim-0", enabled=exp.run.tensorboard)
+    board.scalars(1, {"sim/episode_return": 1.0})
+    board.close()
+    assert not (tmp_path / "r1" / "tb").exists()
+
+
+def test_each_process_has_its_own_folder():
+    assert writer_name("learner", "0") == "learner"
+    assert writer_name("evaluator", "0") == "evaluator"
+    assert writer_name("evaluator", "b") == "evaluator-b"
+    assert writer_name("sim", "0") == "sim-0"
+
+
+def test_board_serves_this_machine_only_on_the_runs_or_the_named_runs(tmp_path):
+    for run in ("a", "b"):
+        (tmp_path / run / "tb").mkdir(parents=True)
+    (tmp_path / "c").mkdir()
+
+    def command(*runs: str) -> list[str]:
+        ns = argparse.Namespace(runs=list(runs), runs_dir=str(tmp_path), host="localhost",
+                                port=6123)  # fmt: skip
+        return board_command(ns)
+
+    whole = command()
+    assert whole[whole.index("--logdir") + 1] == str(tmp_path)
+    assert whole[whole.index("--host") + 1] == "localhost" and "--bind_all" not in whole
+    some = command("a", "b")
+    assert some[some.index("--logdir_spec") + 1] == f"a:{tmp_path}/a/tb,b:{tmp_path}/b/tb"
+    with pytest.raises(ConfigError, match="run 'c' has no TensorBoard files"):
+        command("c")
+    with pytest.raises(ConfigError, match="RUN"):
+        command("../etc")
