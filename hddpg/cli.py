@@ -69,11 +69,26 @@ def run_entry(main: Callable[[list[str] | None], int], argv: Sequence[str] | Non
         return 130
 
 
-def _usage() -> str:
-    width = max(len(k) for k in COMMANDS)
-    lines = ["usage: hddpg COMMAND [ARGS...]   (hddpg COMMAND --help for its options)", ""]
-    lines += [f"  {name:<{width}}  {doc}" for name, (_, doc) in sorted(COMMANDS.items())]
+def _usage(group: str | None = None) -> str:
+    """Every command, or with ``group`` (``protocol``) the commands of that group."""
+    names = sorted(k for k in COMMANDS if group is None or k.startswith(f"{group} "))
+    width = max(len(k) for k in names)
+    head = f"hddpg {group} COMMAND" if group else "hddpg COMMAND"
+    lines = [f"usage: {head} [ARGS...]   (hddpg COMMAND --help for its options)", ""]
+    lines += [f"  {name:<{width}}  {COMMANDS[name][1]}" for name in names]
     return "\n".join(lines)
+
+
+def _group(word: str) -> str | None:
+    """``word`` if it is the first word of two-word commands and no command itself."""
+    grouped = any(k.startswith(f"{word} ") for k in COMMANDS)
+    return word if grouped and word not in COMMANDS else None
+
+
+def _version() -> str:
+    from hddpg import __version__
+
+    return __version__
 
 
 def resolve(argv: Sequence[str]) -> tuple[str, list[str]]:
@@ -90,11 +105,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(_usage())
         return 0
+    if argv[0] in ("-V", "--version"):
+        print(f"hddpg {_version()}")
+        return 0
     try:
         name, rest = resolve(argv)
     except KeyError:
+        group = _group(argv[0])
+        if group is not None and argv[1:2] in ([], ["-h"], ["--help"]):
+            print(_usage(group))  # `hddpg protocol`: its commands
+            return 0
         print(
-            f"hddpg: error: unknown command {' '.join(argv[:2])!r}\n\n{_usage()}", file=sys.stderr
+            f"hddpg: error: unknown command {' '.join(argv[:2])!r}\n\n{_usage(group)}",
+            file=sys.stderr,
         )
         return 2
     module = importlib.import_module(COMMANDS[name][0])

@@ -30,8 +30,16 @@ def load_toml(path: str | Path) -> dict[str, Any]:
             return tomllib.load(f)
     except FileNotFoundError:
         raise ConfigError(f"config file {str(path)!r} does not exist") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file {str(path)!r} is a folder, not a TOML file") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(
+            f"config file {str(path)!r} is not UTF-8 text (byte {e.start}): a TOML file must be"
+        ) from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config file {str(path)!r} is not valid TOML: {e}") from None
+    except OSError as e:
+        raise ConfigError(f"config file {str(path)!r} cannot be read: {e.strerror}") from None
 
 
 def dump_toml(data: Mapping[str, Any]) -> str:
@@ -77,11 +85,18 @@ def from_mapping(cls: type[T], data: Mapping[str, Any] | None, *, where: str = "
     values = {name: _coerce(hints[name], value, _join(where, name)) for name, value in data.items()}
     try:
         obj = cls(**values)
+    except ConfigError as e:
+        raise ConfigError(_in_table(str(e), cls, where)) from None
     except (TypeError, ValueError) as e:
-        if isinstance(e, ConfigError):
-            raise
         raise ConfigError(f"{where or cls.__name__}: {e}") from None
     return obj
+
+
+def _in_table(message: str, cls: type, where: str) -> str:
+    """A dataclass's own check names its field ``HDDPGConfig.batch_size``; in a file that
+    field is ``agent.batch_size``: say it the way the user wrote it."""
+    prefix = f"{cls.__name__}."
+    return f"{where}.{message[len(prefix) :]}" if where and message.startswith(prefix) else message
 
 
 def to_mapping(obj: Any) -> dict[str, Any]:

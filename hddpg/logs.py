@@ -6,6 +6,19 @@ import logging
 import sys
 from pathlib import Path
 
+from hddpg.errors import ConfigError
+
+LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+
+
+def check_log_level(value: str) -> str:
+    """``value`` as a logging level name (any case), or ``ConfigError`` naming the choices:
+    checked before a command starts anything, so a typo never reaches a child process."""
+    level = str(value).strip().upper()
+    if level not in LEVELS:
+        raise ConfigError(f"--log-level: expected one of {', '.join(LEVELS)}, got {value!r}")
+    return level
+
 
 def setup_logging(
     service: str, run_id: str = "-", *, level: str | int = "INFO", file: str | Path | None = None

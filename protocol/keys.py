@@ -56,6 +56,19 @@ def validate_name(name: object, what: str = "run_id") -> str:
     return str(name)
 
 
+def check_key_expr(key_expr: str, what: str = "KEY_EXPR") -> str:
+    """Return ``key_expr`` if Zenoh accepts it as a key expression, else ``ConfigError``
+    saying why (``a//b``: empty chunks), instead of a ``zenoh.ZError`` traceback."""
+    import zenoh
+
+    try:
+        zenoh.KeyExpr(key_expr)
+    except zenoh.ZError as e:
+        reason = str(e).split(" at /", 1)[0]  # drop the Rust source location
+        raise ConfigError(f"{what} {key_expr!r}: not a Zenoh key expression ({reason})") from None
+    return key_expr
+
+
 @dataclass(frozen=True)
 class Keys:
     """All key expressions of run ``run_id``.

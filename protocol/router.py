@@ -24,6 +24,7 @@ import threading
 from collections.abc import Iterator
 from dataclasses import replace
 
+from hddpg.errors import ConfigError
 from protocol.errors import SessionError
 from protocol.session import (
     add_session_arguments,
@@ -77,8 +78,12 @@ def router_process(
 
 
 def build_parser() -> argparse.ArgumentParser:
+    invoked = sys.argv[0] if sys.argv[0].startswith("hddpg ") else "hddpg protocol router"
     parser = argparse.ArgumentParser(
-        prog="hddpg protocol router", description="Run a Zenoh router for hddpg services."
+        prog=invoked,  # `hddpg router` or `hddpg protocol router`, as the user typed it
+        description="Run a Zenoh router for hddpg services. It listens on "
+        f"{DEFAULT_LISTEN} (every interface) unless --zenoh-listen or a --zenoh-config "
+        "file says where.",
     )
     parser.add_argument(
         "--until-stdin-closes", action="store_true", help="exit when standard input closes"
@@ -89,9 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    cfg = session_config_from_args(args)
+    cfg = session_config_from_args(args, connect_means_client=False)
     if cfg.mode not in (None, "router"):
-        build_parser().error(f"a router runs in router mode, not {cfg.mode!r}")
+        raise ConfigError(f"--zenoh-mode: a router runs in router mode, not {cfg.mode!r}")
     cfg = replace(cfg, mode="router")
     if not cfg.listen and not cfg.config_file:
         cfg = replace(cfg, listen=(DEFAULT_LISTEN,))

@@ -186,7 +186,12 @@ def session_config_from_env(
 def add_session_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``--zenoh-*`` options (they override ``HDDPG_ZENOH_*`` and config files)."""
     g = parser.add_argument_group("zenoh session")
-    g.add_argument("--zenoh-mode", choices=MODES, default=None, help=f"(env {ENV_MODE})")
+    g.add_argument(
+        "--zenoh-mode",
+        choices=MODES,
+        default=None,
+        help=f"(env {ENV_MODE}; client when only --zenoh-connect is given)",
+    )
     g.add_argument(
         "--zenoh-connect",
         action="append",
@@ -220,8 +225,15 @@ def session_config_from_args(
     args: argparse.Namespace,
     base: SessionConfig | None = None,
     env: Mapping[str, str] | None = None,
+    *,
+    connect_means_client: bool = True,
 ) -> SessionConfig:
-    """``base`` < environment < command line, as parsed by ``add_session_arguments``."""
+    """``base`` < environment < command line, as parsed by ``add_session_arguments``.
+
+    Endpoints to connect to with no mode set anywhere (and no Zenoh config file, which
+    may set one) make a client: a peer would also wait for multicast peers and, with
+    multicast off, can sit connected to nothing useful and print nothing. A router
+    (``connect_means_client=False``) connects to other routers as a router."""
     cfg = session_config_from_env(base, env)
     changes: dict[str, object] = {}
     if args.zenoh_mode is not None:
@@ -234,7 +246,10 @@ def session_config_from_args(
         changes["config_file"] = args.zenoh_config
     if args.zenoh_multicast is not None:
         changes["multicast_scouting"] = args.zenoh_multicast
-    return replace(cfg, **changes)  # type: ignore[arg-type]
+    cfg = replace(cfg, **changes)  # type: ignore[arg-type]
+    if connect_means_client and cfg.mode is None and cfg.connect and not cfg.config_file:
+        cfg = replace(cfg, mode="client")
+    return cfg
 
 
 # ---------------------------------------------------------------- loopback helpers

@@ -19,9 +19,10 @@ from datetime import datetime
 
 import numpy as np
 
+from hddpg.errors import ConfigError
 from protocol import codec
 from protocol.errors import ProtocolError
-from protocol.keys import Keys, parse_key
+from protocol.keys import Keys, check_key_expr, parse_key
 from protocol.limits import DEFAULT_LIMITS
 from protocol.messages import ExperienceBatch, Message, Weights
 from protocol.session import (
@@ -30,7 +31,7 @@ from protocol.session import (
     or_local_router,
     session_config_from_args,
 )
-from protocol.tap import Tap, TapItem
+from protocol.tap import Tap, TapItem, check_count_and_duration
 
 
 def summarize(msg: Message) -> str:
@@ -98,9 +99,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.key_expr is None and args.run is None:
-        build_parser().error("give a KEY_EXPR or --run RUN")
+        raise ConfigError("protocol show: give a KEY_EXPR or --run RUN")
+    check_count_and_duration(args.count, args.duration)
     keys = Keys(args.run) if args.run else None
-    key_expr = args.key_expr or (keys.everything if keys else "")
+    key_expr = check_key_expr(args.key_expr) if args.key_expr else keys.everything
     session = open_session(or_local_router(session_config_from_args(args)))
     seen = 0
     deadline = time.monotonic() + args.duration if args.duration else None

@@ -13,6 +13,16 @@ from dataclasses import dataclass
 
 import zenoh
 
+from hddpg.errors import ConfigError
+
+
+def check_count_and_duration(count: int | None, duration_s: float | None) -> None:
+    """``--count`` and ``--duration`` of a listening tool: positive, or ``ConfigError``."""
+    if count is not None and count < 1:
+        raise ConfigError(f"--count: expected a positive number of messages, got {count}")
+    if duration_s is not None and not duration_s > 0:
+        raise ConfigError(f"--duration: expected a positive number of seconds, got {duration_s}")
+
 
 @dataclass(frozen=True)
 class TapItem:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hddpg.errors import ConfigError
 from protocol.keys import validate_name
 
 
@@ -74,11 +75,17 @@ class RunFolder:
         return self.config.is_file()
 
     def create(self, source: str) -> None:
-        """Make the folders and write the config (kept as it is if already there)."""
-        for d in (self.path, self.logs, self.checkpoints, self.plots):
-            d.mkdir(parents=True, exist_ok=True)
-        if not self.config.exists():
-            atomic_write_text(self.config, source)
+        """Make the folders and write the config (kept as it is if already there).
+
+        ``ConfigError`` (one line) when the runs folder cannot hold it: a file, not a
+        folder, or not writable."""
+        try:
+            for d in (self.path, self.logs, self.checkpoints, self.plots):
+                d.mkdir(parents=True, exist_ok=True)
+            if not self.config.exists():
+                atomic_write_text(self.config, source)
+        except OSError as e:
+            raise unusable(self.root, e) from None
 
     def read_info(self) -> dict[str, Any]:
         try:
@@ -87,7 +94,18 @@ class RunFolder:
             return {}
 
     def write_info(self, info: dict[str, Any]) -> None:
-        atomic_write_text(self.info, json.dumps(info, indent=2) + "\n")
+        try:
+            atomic_write_text(self.info, json.dumps(info, indent=2) + "\n")
+        except OSError as e:
+            raise unusable(self.root, e) from None
+
+
+def unusable(root: Path, error: OSError) -> ConfigError:
+    """The one line for a runs folder the run cannot be written into."""
+    where = f" ({error.filename})" if error.filename else ""
+    return ConfigError(
+        f"runs folder {str(root)!r} cannot hold the run: {error.strerror or error}{where}"
+    )
 
 
 def atomic_write_text(path: Path, text: str) -> None:

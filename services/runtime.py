@@ -20,14 +20,14 @@ import threading
 import time
 import zlib
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
 import zenoh
 
-from hddpg.logs import setup_logging
+from hddpg.logs import check_log_level, setup_logging
 from protocol.codec import encode
 from protocol.errors import ProtocolError, SessionError
 from protocol.keys import Keys, validate_name
@@ -72,6 +72,8 @@ class ServiceContext:
     keys: Keys
     folder: RunFolder
     session: SessionConfig
+    options: Mapping[str, Any] = field(default_factory=dict)
+    """The service's own command-line options (``service_main``'s ``add_arguments``)."""
 
     @property
     def run_id(self) -> str:
@@ -84,7 +86,7 @@ def service_context(service: str, args: argparse.Namespace) -> ServiceContext:
     run_id = validate_name(args.run or exp.run.id, "--run")
     instance = validate_name(args.instance, "--instance")
     folder = RunFolder(Path(args.runs_dir or exp.run.dir), run_id)
-    setup_logging(service, f"{run_id}/{instance}", level=args.log_level.upper())
+    setup_logging(service, f"{run_id}/{instance}", level=check_log_level(args.log_level))
     session = or_local_router(session_config_from_args(args, exp.zenoh))
     return ServiceContext(
         service=service,
@@ -164,9 +166,9 @@ class Rejects:
         with self._lock:
             return sum(self.counts.values())
 
-    def as_counters(self, prefix: str) -> dict[str, float]:
+    def as_counters(self, prefix: str) -> dict[str, int]:
         with self._lock:
-            return {f"{prefix}.{k}": float(v) for k, v in self.counts.items()}
+            return {f"{prefix}.{k}": v for k, v in self.counts.items()}
 
 
 def decode_or_count(
@@ -201,13 +203,18 @@ def service_main(
     *,
     default_instance: str = "0",
     create_folder: bool = True,
+    add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
 ) -> int:
-    """The ``main`` of ``python -m services.<service>``: arguments, signals, run."""
+    """The ``main`` of ``python -m services.<service>``: arguments, signals, run.
+    ``add_arguments`` adds the service's own options; they reach it as ``ctx.options``."""
     parser = argparse.ArgumentParser(prog=f"hddpg {service}", description=description)
     add_service_arguments(parser, default_instance=default_instance)
+    if add_arguments is not None:
+        add_arguments(parser)
     args = parser.parse_args(argv)
+    check_log_level(args.log_level)  # before anything starts
     stop = StopSignal().install()
-    ctx = service_context(service, args)
+    ctx = replace(service_context(service, args), options=vars(args))
     if create_folder:
         ctx.folder.create(ctx.experiment.source)
     return int(build(ctx, stop).run())
@@ -268,17 +275,26 @@ class MetricsReporter:
     def due(self) -> bool:
         return self._now() >= self._next
 
-    def publish(self, counters: Mapping[str, float], gauges: Mapping[str, float | None]) -> None:
+    def publish(
+        self, counters: Mapping[str, int | float], gauges: Mapping[str, float | None]
+    ) -> None:
         self._next = self._now() + self.period_s
         msg = Metrics(
             service=self.ctx.service,
             instance=self.ctx.instance,
             run=self.ctx.run_id,
             time_s=time.time(),
-            counters={k: float(v) for k, v in counters.items()},
+            counters={k: _counter(v) for k, v in counters.items()},
             gauges={k: _gauge(v) for k, v in gauges.items()},
         )
         self.publisher.put(encode(msg))
+
+
+def _counter(v: float) -> int | float:
+    """A count as an int (``12``, not ``12.0``); a total of seconds stays a float."""
+    if isinstance(v, bool | int | np.integer):
+        return int(v)
+    return float(v)
 
 
 def _gauge(v: float | None) -> float | None:
@@ -291,10 +307,12 @@ def _gauge(v: float | None) -> float | None:
 class RateMeter:
     """Events per second over the last interval between two ``rate`` calls."""
 
-    def __init__(self, now: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, now: Callable[[], float] = time.monotonic, *, start: float = 0.0) -> None:
+        """``start``: the total so far (a resumed learner's update count), so the first
+        rate counts only what happened since, not everything before."""
         self._now = now
         self._t = now()
-        self._n = 0.0
+        self._n = float(start)
 
     def rate(self, total: float) -> float:
         t = self._now()

@@ -1,7 +1,8 @@
 """``hddpg up CONFIG``: one whole run on this machine — a Zenoh router, the learner, N
 simulators and the evaluator as separate processes — with a live view.
 
-``up`` opens a router-mode session listening on ``tcp/127.0.0.1:7447`` (``--listen``),
+``up`` opens a router-mode session listening on ``tcp/127.0.0.1:7447`` (``--zenoh-listen``,
+alias ``--listen``),
 so outside clients (``hddpg watch``, a plain Zenoh script, more simulators started by
 hand) can join, and starts each service as ``python -m services.<name> ... --zenoh-mode
 client --zenoh-connect <endpoint>``, its output in ``runs/<run>/logs/<service>-<i>.log``
@@ -12,7 +13,10 @@ It stops on Ctrl-C / SIGTERM, or when the learner's global episode count (its me
 reaches ``[run].episodes`` (``--episodes``): simulators and the evaluator get SIGTERM
 first (then SIGKILL after ``--grace-s``), the learner last, so it takes the final
 experience and writes its final checkpoint. ``--run ID`` resumes that run from its
-folder (its saved config, its newest checkpoint).
+folder: its saved config, its newest checkpoint that verifies, and the target of its
+last start (episodes, simulators, listen endpoint) from ``run.json`` unless given again.
+A resume checks the checkpoints before it starts anything: it says which damaged one it
+falls back from, refuses (one line) when none is usable, and a finished run says so.
 """
 
 from __future__ import annotations
@@ -34,13 +38,16 @@ from typing import Any
 from agents.common import health_report as health
 from hddpg.config import load_toml
 from hddpg.errors import ConfigError
+from hddpg.logs import check_log_level
 from protocol.keys import Keys, validate_name
 from protocol.session import LOCAL_ROUTER, SessionConfig, open_session
 from protocol.tap import Tap, TapItem
 from services.config import Experiment, experiment_from_mapping, load_experiment
+from services.learner.checkpoint import select
 from services.runs import RunFolder
 
 DEFAULT_LISTEN = LOCAL_ROUTER
+DEFAULT_RUNS_DIR = "runs"
 SERVICES = ("learner", "sim", "evaluator")
 
 
@@ -98,7 +105,13 @@ def new_run_id(exp: Experiment, root: Path) -> str:
 
 
 def plan_children(
-    exp: Experiment, folder: RunFolder, endpoint: str, sims: int, log_level: str
+    exp: Experiment,
+    folder: RunFolder,
+    endpoint: str,
+    sims: int,
+    log_level: str,
+    *,
+    no_replay: bool = False,
 ) -> list[Child]:
     def command(service: str, instance: str) -> list[str]:
         return [
@@ -106,6 +119,7 @@ def plan_children(
             "--config", str(folder.config), "--run", folder.run_id,
             "--runs-dir", str(Path(folder.root).resolve()), "--instance", instance,
             "--zenoh-mode", "client", "--zenoh-connect", endpoint, "--log-level", log_level,
+            *(["--no-replay"] if service == "learner" and no_replay else []),
         ]  # fmt: skip
 
     plan = [("learner", "0")] + [("sim", str(i)) for i in range(sims)] + [("evaluator", "0")]
@@ -127,6 +141,9 @@ class LiveState:
     """Liveliness changes and test results not yet printed, for the plain-line view."""
     received: int = 0
     tests: int = 0
+    first_episodes: tuple[float, int] | None = None
+    """(receive time, global episodes) of the first learner metrics: the ETA's origin."""
+    last_episodes: tuple[float, int] | None = None
 
     def take(self, item: TapItem) -> None:
         if item.liveliness:
@@ -144,6 +161,11 @@ class LiveState:
         self.received += 1
         if obj.get("schema") == "hddpg.v1.Metrics":
             self.metrics[(str(obj.get("service")), str(obj.get("instance")))] = obj
+            episodes = self.episodes() if obj.get("service") == "learner" else None
+            if episodes is not None:
+                self.last_episodes = (item.received_s, episodes)
+                if self.first_episodes is None:
+                    self.first_episodes = self.last_episodes
         elif obj.get("schema") == "hddpg.v1.EvalResult":
             self.evals[str(obj.get("kind"))] = obj
             self.tests += 1
@@ -160,6 +182,14 @@ class LiveState:
         value = self.learner().get("counters", {}).get("episodes")
         return None if value is None else int(value)
 
+    def episodes_per_s(self, min_span_s: float = 5.0) -> float | None:
+        """Global episodes per second since this view's first learner metrics (None
+        until ``min_span_s`` have passed: a burst of episode ends is no rate)."""
+        if self.first_episodes is None or self.last_episodes is None:
+            return None
+        (t0, e0), (t1, e1) = self.first_episodes, self.last_episodes
+        return (e1 - e0) / (t1 - t0) if t1 - t0 >= min_span_s else None
+
 
 def _fmt(v: Any, spec: str = ".3g") -> str:
     if v is None:
@@ -169,32 +199,63 @@ def _fmt(v: Any, spec: str = ".3g") -> str:
     return format(v, spec) if isinstance(v, int | float) else str(v)
 
 
-def render(state: LiveState, header: str) -> Any:
-    from rich.console import Group
+def duration(seconds: float | None) -> str:
+    """``3h 05m``, ``12m 30s``, ``45s``; ``-`` when unknown."""
+    if seconds is None or not math.isfinite(seconds) or seconds < 0:
+        return "-"
+    s = round(seconds)
+    if s >= 3600:
+        return f"{s // 3600}h {s % 3600 // 60:02d}m"
+    return f"{s // 60}m {s % 60:02d}s" if s >= 60 else f"{s}s"
+
+
+def progress_line(state: LiveState, target: int) -> str:
+    """Episodes done of the target, episodes/s, the ETA, updates and updates/s."""
+    done = state.episodes()
+    rate = state.episodes_per_s()
+    eta = (target - done) / rate if done is not None and rate else None
+    c, g = state.learner().get("counters", {}), state.learner().get("gauges", {})
+    share = f" ({done / target:.0%})" if done is not None else ""
+    return (
+        f"episodes {_fmt(done, 'd')}/{target}{share}  {_fmt(rate, '.2f')} ep/s  "
+        f"ETA {duration(eta)}  updates {_fmt(c.get('updates'), '.0f')} "
+        f"({_fmt(g.get('updates_per_s'), '.1f')}/s)"
+    )
+
+
+def _table(title: str, columns: tuple[str, ...]) -> Any:
+    """A compact table that fits 80 columns with its headers whole."""
+    from rich import box
     from rich.table import Table
+
+    table = Table(title=title, box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False)
+    for col in columns:
+        table.add_column(col, justify="right", no_wrap=True)
+    return table
+
+
+def render(state: LiveState, header: str, target: int | None = None) -> Any:
+    from rich.console import Group
 
     lm = state.learner()
     c, g = lm.get("counters", {}), lm.get("gauges", {})
-    learner = Table(title="learner", expand=True)
-    cols = ("updates", "upd/s", "replay", "U", "lag (versions)", "weights v", "episodes",
-            "rejected", "lost msgs")  # fmt: skip
-    for col in cols:
-        learner.add_column(col, justify="right")
+    learner = _table("learner", ("updates", "upd/s", "replay", "U", "lag v", "weights",
+                                 "refused", "lost"))  # fmt: skip
     if lm:
         learner.add_row(
             _fmt(c.get("updates"), ".0f"), _fmt(g.get("updates_per_s"), ".1f"),
             _fmt(g.get("replay_size"), ".0f"), _fmt(g.get("achieved_u"), ".3f"),
             _fmt(g.get("policy_lag_versions_mean"), ".2f"), _fmt(g.get("weights_version"), ".0f"),
-            _fmt(c.get("episodes"), ".0f"), _fmt(c.get("rejected_experience"), ".0f"),
-            _fmt(c.get("lost_messages"), ".0f"),
+            _fmt(c.get("rejected_experience"), ".0f"), _fmt(c.get("lost_messages"), ".0f"),
         )  # fmt: skip
-    losses = "  ".join(
+    losses = "losses: " + "  ".join(
         f"{k.removeprefix('loss.')}={_fmt(v)}" for k, v in g.items() if k.startswith("loss.")
     )
-    sims = Table(title="simulators", expand=True)
-    for col in ("sim", "steps", "steps/s", "episodes", "return", "weights v", "credit wait s",
-                "alive"):  # fmt: skip
-        sims.add_column(col, justify="right")
+    q_means = "Q means: " + "  ".join(
+        f"{k.removeprefix('q.')}={_fmt(v)}" for k, v in g.items() if k.startswith("q.")
+    )
+    sims = _table("simulators", ("sim", "steps", "steps/s", "episodes", "return", "weights",
+                                 "wait s", "alive"))  # fmt: skip
     for (service, inst), m in sorted(state.metrics.items()):
         if service != "sim":
             continue
@@ -207,8 +268,9 @@ def render(state: LiveState, header: str) -> Any:
         )  # fmt: skip
     lines = [test_line(state.evals[kind]) for kind in ("basic", "compound") if kind in state.evals]
     alive = "alive: " + (", ".join(sorted(state.alive)) or "-")
+    top = [header, *([progress_line(state, target)] if target is not None else [])]
     return Group(
-        header, learner, losses, *health.lines(g), sims, *(lines or ["no test yet"]), alive
+        *top, learner, losses, q_means, *health.lines(g), sims, *(lines or ["no test yet"]), alive
     )
 
 
@@ -224,7 +286,7 @@ def test_line(e: dict[str, Any]) -> str:
     return f"basic test @ episode {e.get('global_episode')}: reward per action [{p}]"
 
 
-def summary_line(state: LiveState, elapsed_s: float) -> str:
+def summary_line(state: LiveState, elapsed_s: float, target: int | None = None) -> str:
     lm = state.learner()
     c, g = lm.get("counters", {}), lm.get("gauges", {})
     steps = sum(
@@ -232,6 +294,12 @@ def summary_line(state: LiveState, elapsed_s: float) -> str:
         for (s, _), m in state.metrics.items()
         if s == "sim"
     )
+    if target is not None:
+        return (
+            f"[{elapsed_s:6.1f} s] {progress_line(state, target)} env steps {steps:.0f} U "
+            f"{_fmt(g.get('achieved_u'), '.3f')} weights v{_fmt(g.get('weights_version'), '.0f')}"
+            f" tests {state.tests}"
+        )
     return (
         f"[{elapsed_s:6.1f} s] episodes {_fmt(c.get('episodes'), '.0f')} updates "
         f"{_fmt(c.get('updates'), '.0f')} ({_fmt(g.get('updates_per_s'), '.1f')}/s) env steps "
@@ -244,7 +312,8 @@ def summary_line(state: LiveState, elapsed_s: float) -> str:
 
 
 def resolve_run(args: argparse.Namespace) -> tuple[Experiment, RunFolder, bool]:
-    """The experiment and run folder, and whether the run is resumed."""
+    """The experiment and run folder, and whether the run is resumed. Nothing is written:
+    a new run's folder is made only once its start can no longer be refused."""
     if args.config is None and args.run is None:
         raise ConfigError("up: give an experiment file (CONFIG) or --run ID to resume")
     if args.run is not None:
@@ -257,7 +326,9 @@ def resolve_run(args: argparse.Namespace) -> tuple[Experiment, RunFolder, bool]:
         if args.config
         else None
     )
-    root = Path(args.runs_dir or (probe.run.dir if probe else "runs"))
+    root = Path(args.runs_dir or (probe.run.dir if probe else DEFAULT_RUNS_DIR))
+    if root.exists() and not root.is_dir():
+        raise ConfigError(f"runs folder {str(root)!r} is a file, not a folder (--runs-dir)")
     if args.run is not None and RunFolder(root, args.run).exists():
         folder = RunFolder(root, args.run)
         saved = folder.config.read_text()
@@ -271,9 +342,32 @@ def resolve_run(args: argparse.Namespace) -> tuple[Experiment, RunFolder, bool]:
     if args.config is None:
         raise ConfigError(f"--run {args.run}: no run folder {root / args.run} to resume")
     exp = load_experiment(args.config, overrides=overrides)
-    folder = RunFolder(root, args.run or new_run_id(exp, root))
-    folder.create(exp.source)
-    return exp, folder, False
+    return exp, RunFolder(root, args.run or new_run_id(exp, root)), False
+
+
+def last_start(info: dict[str, Any]) -> dict[str, Any]:
+    """The newest start record of a run's ``run.json`` ({} if none)."""
+    starts = info.get("starts")
+    return (
+        starts[-1] if isinstance(starts, list) and starts and isinstance(starts[-1], dict) else {}
+    )
+
+
+def _first(*values: Any) -> Any:
+    return next((v for v in values if v is not None), None)
+
+
+def _positive_int(value: Any) -> int | None:
+    return value if isinstance(value, int) and not isinstance(value, bool) and value > 0 else None
+
+
+def started_sims(start: dict[str, Any]) -> int | None:
+    """How many simulators a start record ran (``sims``, or its sim command lines)."""
+    if _positive_int(start.get("sims")):
+        return start["sims"]
+    commands = start.get("commands")
+    n = sum(1 for name in commands if name.startswith("sim-")) if isinstance(commands, dict) else 0
+    return n or None
 
 
 class Up:
@@ -282,16 +376,60 @@ class Up:
     def __init__(self, args: argparse.Namespace) -> None:
         self.args = args
         self.exp, self.folder, self.resumed = resolve_run(args)
-        self.target = args.episodes if args.episodes is not None else self.exp.episodes
-        self.sims = args.sims if args.sims is not None else self.exp.sim.count
-        if self.sims < 0 or self.target < 1:
-            raise ConfigError("up: --sims must be >= 0 and --episodes >= 1")
+        previous = last_start(self.folder.read_info()) if self.resumed else {}
+        self.target = _first(args.episodes, _positive_int(previous.get("episodes")),
+                             self.exp.episodes)  # fmt: skip
+        self.sims = _first(args.sims, started_sims(previous), self.exp.sim.count)
+        endpoint = previous.get("endpoint")
+        self.listen = _first(args.listen, endpoint if isinstance(endpoint, str) else None,
+                             DEFAULT_LISTEN)  # fmt: skip
+        self.notes: list[str] = []
+        """Lines to show before starting: the damaged checkpoints a resume falls back from."""
+        self.finished: str | None = None
+        if self.resumed:
+            self._check_checkpoints(previous)
         self.keys = Keys(self.folder.run_id)
         self.stop = threading.Event()
         self.stopped_by: list[str] = []
         self.children: list[Child] = []
         self.state = LiveState()
         self.started = time.monotonic()
+
+    def _check_checkpoints(self, previous: dict[str, Any]) -> None:
+        """What the learner will resume from, known before anything starts: refuse when
+        no checkpoint is usable, note the damaged ones passed over, see if it is done."""
+        replay = self.exp.learner.checkpoint_replay and not self.args.no_replay
+        found = select(self.folder.checkpoints, replay=replay)
+        if found.found and found.chosen is None:
+            raise ConfigError(f"--run {self.folder.run_id}: cannot resume: {found.refusal()}")
+        for stored, reason in found.skipped:
+            hint = ""
+            if ".replay.npz" in reason and replay:
+                hint = f" (--no-replay resumes from {stored.path.name} without its replay)"
+            self.notes.append(
+                f"hddpg up: checkpoint {stored.path.name} is damaged ({reason}); resuming "
+                f"from the older {found.chosen.path.name}{hint}"
+            )
+        done = None
+        if found.manifest is not None:
+            done = found.manifest.get("totals", {}).get("episodes")
+        elif found.chosen is not None:  # a checkpoint from before manifests
+            done = previous.get("episodes_done")
+        if isinstance(done, int) and done >= self.target:
+            self.finished = (
+                f"hddpg up: run {self.folder.run_id} is finished ({done} of {self.target} "
+                f"episodes done); extend it with: {self.resume_command()} --episodes N "
+                f"(N > {done})"
+            )
+
+    def resume_command(self) -> str:
+        """The command that resumes this run (its runs folder and endpoint if not default)."""
+        cmd = f"hddpg up --run {self.folder.run_id}"
+        if Path(self.folder.root) != Path(DEFAULT_RUNS_DIR):
+            cmd += f" --runs-dir {self.folder.root}"
+        if self.listen != DEFAULT_LISTEN:
+            cmd += f" --zenoh-listen {self.listen}"
+        return cmd
 
     def on_signal(self, signum: int, _frame: object) -> None:
         if self.stop.is_set():  # a second Ctrl-C: no more waiting
@@ -302,24 +440,45 @@ class Up:
 
     def run(self) -> int:
         args, exp, folder = self.args, self.exp, self.folder
+        if self.finished is not None:
+            print(self.finished, file=sys.stderr)
+            return 1
+        for note in self.notes:
+            print(note, file=sys.stderr, flush=True)
         signal.signal(signal.SIGINT, self.on_signal)
         signal.signal(signal.SIGTERM, self.on_signal)
-        session = open_session(SessionConfig(mode="router", listen=(args.listen,)))
-        print(
-            f"hddpg up: run {folder.run_id} ({'resumed' if self.resumed else 'new'}) on "
-            f"{args.listen}; folder {folder.path}; {exp.agent.algorithm} on "
-            f"{exp.env.scenario}, {self.sims} simulators, until {self.target} episodes",
-            flush=True,
-        )
-        keys = self.keys
-        taps = [Tap(session, keys.all_metrics, alive_expr=keys.all_alive)]
-        taps.append(Tap(session, keys.all_eval))
+        session = open_session(SessionConfig(mode="router", listen=(self.listen,)))
+        taps: list[Tap] = []
         code = 0
         try:
-            endpoint = connect_endpoint(args.listen)
-            self.children = plan_children(exp, folder, endpoint, self.sims, args.log_level)
+            if not self.resumed:
+                folder.create(exp.source)  # only now: a refused start leaves no folder
+            print(
+                f"hddpg up: run {folder.run_id} ({'resumed' if self.resumed else 'new'}) on "
+                f"{self.listen}; folder {folder.path}; {exp.agent.algorithm} on "
+                f"{exp.env.scenario}, {self.sims} simulators, until {self.target} episodes",
+                flush=True,
+            )
+            keys = self.keys
+            taps.append(Tap(session, keys.all_metrics, alive_expr=keys.all_alive))
+            taps.append(Tap(session, keys.all_eval))
+            endpoint = connect_endpoint(self.listen)
+            self.children = plan_children(
+                exp, folder, endpoint, self.sims, check_log_level(args.log_level),
+                no_replay=args.no_replay,
+            )  # fmt: skip
             info = folder.read_info()
-            start = {"time": time.time(), "endpoint": args.listen, "episodes": self.target}
+            overrides = [*args.set, *([f"run.seed={args.seed}"] if args.seed is not None else [])]
+            start: dict[str, Any] = {
+                "time": time.time(),
+                "endpoint": self.listen,
+                "episodes": self.target,
+                "sims": self.sims,
+                "seed": exp.run.seed,
+                "no_replay": args.no_replay,
+            }
+            if overrides:
+                start["overrides"] = overrides
             start["commands"] = {c.name: c.command for c in self.children}
             info.setdefault("starts", []).append(start)
             info.update(run=folder.run_id, algorithm=exp.agent.algorithm, scenario=exp.env.scenario)
@@ -334,15 +493,29 @@ class Up:
             session.close()
         for child in self.children:
             rc = child.poll()
-            if rc not in (0, None, -signal.SIGTERM):
-                print(f"hddpg up: {child.name} exited with {rc} (see {child.log})", file=sys.stderr)
+            if rc not in (0, None, -signal.SIGTERM) and not child.reported:
+                print(f"hddpg up: {child.name} exited with {rc}: {last_line(child.log)} "
+                      f"(log: {child.log})", file=sys.stderr)  # fmt: skip
         why = self.stopped_by[0] if self.stopped_by else "done"
+        self._record_stop(why)
         print(
             f"hddpg up: stopped ({why}) after {time.monotonic() - self.started:.1f} s; run "
-            f"folder {folder.path}; resume with: hddpg up --run {folder.run_id}",
+            f"folder {folder.path}; resume with: {self.resume_command()}",
             flush=True,
         )
         return code
+
+    def _record_stop(self, why: str) -> None:
+        """The episodes done and why it stopped, into this start's ``run.json`` record."""
+        info = self.folder.read_info()
+        start = last_start(info)
+        if not start:
+            return
+        start.update(stopped=time.time(), why=why)
+        if self.state.episodes() is not None:
+            start["episodes_done"] = self.state.episodes()
+        with contextlib.suppress(ConfigError):
+            self.folder.write_info(info)
 
     def watch(self, taps: list[Tap]) -> int:
         """Show the view until the run is done, stopped, or the learner is gone."""
@@ -353,7 +526,8 @@ class Up:
         state, header = self.state, f"run {self.folder.run_id}  ({self.folder.path})"
         live = None
         if console.is_terminal and not self.args.no_view:
-            live = Live(render(state, header), console=console, refresh_per_second=2)
+            live = Live(render(state, header, self.target), console=console,
+                        refresh_per_second=2)  # fmt: skip
             live.start()
         next_line = 0.0
         try:
@@ -369,18 +543,19 @@ class Up:
                     rc = child.poll()
                     if rc is not None and not child.reported:
                         child.reported = True
-                        console.print(f"{child.name} exited with {rc} (log: {child.log})")
+                        line = f"{child.name} exited with {rc}: {last_line(child.log)}"
+                        console.print(f"{line} (log: {child.log})", markup=False, highlight=False)
                         if child.service == "learner":
                             self.stopped_by.append("the learner exited")
                             return 1
                 elapsed = time.monotonic() - self.started
                 if live is not None:
-                    live.update(render(state, f"{header}  {elapsed:.0f} s, target {self.target}"))
+                    live.update(render(state, f"{header}  {duration(elapsed)}", self.target))
                 else:
                     for change in state.changes:
                         print(f"[{elapsed:6.1f} s] {change}", flush=True)
                     if elapsed >= next_line:
-                        print(summary_line(state, elapsed), flush=True)
+                        print(summary_line(state, elapsed, self.target), flush=True)
                         next_line = elapsed + 5.0
                 state.changes.clear()
                 self.stop.wait(0.2)
@@ -388,32 +563,74 @@ class Up:
         finally:
             if live is not None:
                 live.stop()
-            print(summary_line(state, time.monotonic() - self.started), flush=True)
+            print(summary_line(state, time.monotonic() - self.started, self.target), flush=True)
 
 
-def main(argv: list[str] | None = None) -> int:
+def last_line(log: Path, tail_bytes: int = 4096) -> str:
+    """The last non-empty line of a child's log (its one-line error, usually)."""
+    try:
+        with log.open("rb") as f:
+            f.seek(max(0, log.stat().st_size - tail_bytes))
+            lines = f.read().decode(errors="replace").splitlines()
+    except OSError:
+        return "(no log)"
+    return next((line.strip() for line in reversed(lines) if line.strip()), "(empty log)")
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """Everything the command line alone can refuse, before anything is read or started."""
+    check_log_level(args.log_level)
+    for name in ("sims", "episodes"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise ConfigError(f"--{name}: expected a positive integer, got {value}")
+    if args.grace_s < 0:
+        raise ConfigError(f"--grace-s: expected >= 0, got {args.grace_s}")
+    if args.listen is not None:
+        SessionConfig(listen=(args.listen,))  # the endpoint's form (ConfigError if wrong)
+
+
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="hddpg up",
         description="Run an experiment on this machine: a Zenoh router, the learner, the "
-        "simulators and the evaluator as processes, with a live view.",
+        "simulators and the evaluator as processes, with a live view. With --run ID of an "
+        "existing run it resumes that run toward the target of its last start.",
     )
     parser.add_argument("config", nargs="?", default=None, help="experiment file (TOML)")
     parser.add_argument("--run", default=None, metavar="ID", help="resume (or name) this run")
     parser.add_argument("--runs-dir", default=None, metavar="DIR", help="default: [run].dir")
     parser.add_argument(
-        "--listen", default=DEFAULT_LISTEN, metavar="ENDPOINT", help=f"default {DEFAULT_LISTEN}"
-    )
-    parser.add_argument("--episodes", type=int, default=None, help="stop after N (global)")
-    parser.add_argument("--sims", type=int, default=None, help="simulators (default [sim].count)")
+        "--zenoh-listen", "--listen", dest="listen", default=None, metavar="ENDPOINT",
+        help=f"where the router listens (default {DEFAULT_LISTEN}; a resume: its last one)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--episodes", type=int, default=None,
+        help="stop after N global episodes (default [run].episodes; a resume: its last target)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--sims", type=int, default=None,
+        help="simulators (default [sim].count; a resume: as many as its last start)",
+    )  # fmt: skip
     parser.add_argument("--grace-s", type=float, default=15.0, help="SIGTERM → SIGKILL wait")
     parser.add_argument("--no-view", action="store_true", help="plain progress lines")
-    parser.add_argument("--log-level", default="INFO")
+    parser.add_argument("--log-level", default="INFO", help="the children's (default INFO)")
     parser.add_argument(
         "--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
         help="override one setting of CONFIG (TOML value; repeatable); kept in the run folder",
     )  # fmt: skip
     parser.add_argument("--seed", type=int, default=None, help="= --set run.seed=N")
-    return Up(parser.parse_args(argv)).run()
+    parser.add_argument(
+        "--no-replay", action="store_true",
+        help="resume from the newest checkpoint without its replay file (when it is damaged)",
+    )  # fmt: skip
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    check_arguments(args)
+    return Up(args).run()
 
 
 def stop_children(children: list[Child], grace_s: float) -> None:

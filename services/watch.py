@@ -1,11 +1,12 @@
 """``hddpg watch [RUN]``: print a run's metrics and evaluation results as they arrive.
 
 Connects as a Zenoh client to ``tcp/127.0.0.1:7447`` (the endpoint ``hddpg up`` listens
-on; ``--zenoh-connect`` for another) and subscribes to ``hddpg/v1/<RUN>/metrics/**`` and
-``hddpg/v1/<RUN>/eval/*`` — or every run's, without RUN. One line per message: the
-service and instance, then its counters and gauges (metrics) or the test's figures;
-and one line each time a service's liveliness token comes or goes (``sim/3 left``: that
-process stopped or was killed; ``sim/3 joined``).
+on; ``--zenoh-connect`` for another, still as a client unless ``--zenoh-mode`` says)
+and subscribes to ``hddpg/v1/<RUN>/metrics/**`` and ``hddpg/v1/<RUN>/eval/*`` — or
+every run's, without RUN. One line per message: the service and instance, then its
+counters and gauges (metrics) or the test's figures; and one line each time a service's
+liveliness token comes or goes (``sim/3 left``: that process stopped or was killed;
+``sim/3 joined``).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from protocol.session import (
     or_local_router,
     session_config_from_args,
 )
-from protocol.tap import Tap
+from protocol.tap import Tap, check_count_and_duration
 
 
 def format_message(key: str, obj: dict[str, Any], *, width: int = 12) -> str:
@@ -76,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--evals-only", action="store_true", help="only evaluation results")
     add_session_arguments(parser)
     args = parser.parse_args(argv)
+    check_count_and_duration(args.count, args.duration)
     cfg = or_local_router(session_config_from_args(args))
     if args.run is not None:
         keys = Keys(args.run)

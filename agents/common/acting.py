@@ -133,7 +133,7 @@ def check_sensor_scale(config: Any, spec: ObsSpec) -> None:
     scale = config.sensor_scale
     if uses_sensors and len(scale) != spec.sensor_dim:
         raise ConfigError(
-            f"{type(config).__name__}.sensor_scale: expected {spec.sensor_dim} values "
+            f"agent.sensor_scale: expected {spec.sensor_dim} values "
             f"(ObsSpec.sensor_dim), got {len(scale)}"
         )
 

@@ -112,7 +112,7 @@ class DDPGLearner(LearnerBase):
         tb = self._tensors(batch, None, self.config.action_dim)
         if tb.rewards.shape[1] <= self.config.task_index:
             raise ConfigError(
-                f"DDPGConfig.task_index: {self.config.task_index} outside the batch's "
+                f"agent.task_index: {self.config.task_index} outside the batch's "
                 f"{tb.rewards.shape[1]} rewards"
             )
         y = self.td_target(tb)

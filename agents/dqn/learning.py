@@ -71,7 +71,7 @@ class DQNLearner(LearnerBase):
             raise BatchError(f"batch.actor: expected skill indices in 0..{self.n_actors - 1}")
         if self.config.reward == "task" and tb.rewards.shape[1] <= self.config.task_index:
             raise ConfigError(
-                f"DQNConfig.task_index: outside the batch's {tb.rewards.shape[1]} rewards"
+                f"agent.task_index: outside the batch's {tb.rewards.shape[1]} rewards"
             )
         y = self.td_target(tb)
         loss, q = self.loss(tb, y)

@@ -12,12 +12,21 @@ def main(argv: list[str] | None = None) -> int:
 
         return LearnerService(ctx, stop)
 
+    def add_arguments(parser):
+        parser.add_argument(
+            "--no-replay",
+            action="store_true",
+            help="resume from the newest checkpoint without its replay file (replay refills "
+            "from the simulators): for a run whose replay files are damaged",
+        )
+
     return service_main(
         "learner",
         "The learner: replay, rate limiter, all networks, weights, checkpoints. "
-        "Resumes from the newest checkpoint of the run folder.",
+        "Resumes from the newest checkpoint of the run folder that verifies.",
         argv,
         build,
+        add_arguments=add_arguments,
     )
 
 

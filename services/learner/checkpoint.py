@@ -1,15 +1,31 @@
-"""Learner checkpoints in the run folder: atomic, newest-complete-wins, torch-safe.
+"""Learner checkpoints in the run folder: atomic, verified on load, torch-safe.
 
-``checkpoints/ckpt-<n>.pt`` is ``torch.save`` of a dict of tensors and plain Python
-values only (the learner's ``state_dict``, counters, RNG states, versions), read back
-with ``torch.load(..., weights_only=True)`` — nothing is unpickled. With replay saving
-on, ``ckpt-<n>.replay.npz`` holds replay as plain arrays (``np.load(allow_pickle=False)``).
+A checkpoint is up to three files in ``checkpoints/``:
+
+``ckpt-<n>.pt``
+    ``torch.save`` of a dict of tensors and plain Python values only (the learner's
+    ``state_dict``, counters, RNG states, versions), read back with
+    ``torch.load(..., weights_only=True)`` — nothing is unpickled.
+``ckpt-<n>.replay.npz``
+    replay as plain arrays, with replay saving on (``np.load(allow_pickle=False)``).
+``ckpt-<n>.manifest.json``
+    written last: the size and SHA-256 of each file above, and the checkpoint's totals
+    (episodes, updates, weights version) for tools that must not load torch.
 
 Atomicity: each file is written to a temporary name in the same folder, flushed and
-fsynced, then renamed over its final name (``os.replace`` is atomic on POSIX); the
-``.pt`` is renamed last, so a ``.pt`` present means its checkpoint is complete. A
-process killed mid-write leaves at most a stray temporary file, ignored and cleaned up
-later; ``load_newest`` falls back to an older checkpoint if the newest cannot be read.
+fsynced, then renamed over its final name (``os.replace`` is atomic on POSIX), replay
+first, manifest last, so a manifest present means its checkpoint is complete. A process
+killed mid-write leaves at most a stray temporary file (ignored, cleaned up later) or a
+checkpoint without a manifest (incomplete: skipped).
+
+Loading verifies: every file the manifest names has its size and SHA-256, then loads.
+``load_newest`` takes the newest checkpoint that verifies and loads and reports each
+newer one it skipped (``on_skip``); when checkpoints exist but none loads it raises
+``CheckpointError`` naming every file and what is wrong with it — a run is never
+silently restarted from zero. Nothing here deletes a checkpoint except the rotation of
+``save_checkpoint``, which keeps the newest ``keep`` complete ones and never touches
+the files named in ``protect`` (those a resume found damaged). A folder written before
+manifests existed (no manifest at all) is loaded unverified, and says so.
 
 Versions: weights and exploration-control versions must rise strictly across learner
 restarts, even after a crash that lost what was published since the last checkpoint.
@@ -20,21 +36,30 @@ have published.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import os
 import re
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Collection, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from hddpg.errors import HddpgError
+
 FORMAT = 1
-_NAME = re.compile(r"ckpt-(\d{12})\.pt")
+MANIFEST_FORMAT = 1
+_NAME = re.compile(r"ckpt-(\d{12})\.(pt|manifest\.json)")
 log = logging.getLogger(__name__)
+
+
+class CheckpointError(HddpgError, ValueError):
+    """A checkpoint (or every checkpoint of a folder) cannot be used; the message names
+    the files and what is wrong with each."""
 
 
 @dataclass(frozen=True)
@@ -43,6 +68,53 @@ class Checkpoint:
     sequence: int
     state: dict[str, Any]
     replay: dict[str, np.ndarray] | None
+    verified: bool = True
+    """False for a checkpoint of a folder written before manifests (loaded unverified)."""
+
+
+@dataclass(frozen=True)
+class Stored:
+    """One checkpoint as it lies on disk (nothing loaded)."""
+
+    folder: Path
+    sequence: int
+
+    @property
+    def stem(self) -> str:
+        return f"ckpt-{self.sequence:012d}"
+
+    @property
+    def path(self) -> Path:
+        return self.folder / f"{self.stem}.pt"
+
+    @property
+    def replay_path(self) -> Path:
+        return self.folder / f"{self.stem}.replay.npz"
+
+    @property
+    def manifest_path(self) -> Path:
+        return self.folder / f"{self.stem}.manifest.json"
+
+    def files(self) -> list[Path]:
+        """Its files that exist."""
+        return [p for p in (self.path, self.replay_path, self.manifest_path) if p.exists()]
+
+
+@dataclass
+class Selection:
+    """Which checkpoint a resume would use, found by verifying manifests only (no torch):
+    what ``hddpg up`` checks before it starts anything."""
+
+    chosen: Stored | None = None
+    manifest: dict[str, Any] | None = None
+    """The chosen checkpoint's manifest (its ``totals``), None for an unverified one."""
+    skipped: list[tuple[Stored, str]] = field(default_factory=list)
+    """Newer checkpoints passed over, each with what is wrong with it."""
+    found: list[Stored] = field(default_factory=list)
+
+    def refusal(self) -> str:
+        """The one line that says why no checkpoint of the folder can be used."""
+        return none_usable(self.found, self.skipped)
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -65,12 +137,36 @@ def _atomic(path: Path, write) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def list_checkpoints(folder: Path) -> list[tuple[int, Path]]:
-    """Complete checkpoints, newest first, as (sequence, path of the .pt)."""
+def sha256_of(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        while chunk := f.read(1 << 20):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def stored_checkpoints(folder: Path) -> list[Stored]:
+    """Every checkpoint with a ``.pt`` or a manifest in ``folder``, newest first."""
     if not folder.is_dir():
         return []
-    found = [(int(m.group(1)), p) for p in folder.iterdir() if (m := _NAME.fullmatch(p.name))]
-    return sorted(found, reverse=True)
+    sequences = {int(m.group(1)) for p in folder.iterdir() if (m := _NAME.fullmatch(p.name))}
+    return [Stored(folder, s) for s in sorted(sequences, reverse=True)]
+
+
+def list_checkpoints(folder: Path) -> list[tuple[int, Path]]:
+    """Checkpoints with a ``.pt``, newest first, as (sequence, path of the .pt)."""
+    return [(s.sequence, s.path) for s in stored_checkpoints(folder) if s.path.exists()]
+
+
+def _totals(state: Mapping[str, Any]) -> dict[str, int]:
+    learner = state.get("learner")
+    values = {
+        "episodes": state.get("episodes"),
+        "transitions_inserted": state.get("transitions_inserted"),
+        "weights_version": state.get("weights_version"),
+        "updates": learner.get("update_count") if isinstance(learner, Mapping) else None,
+    }
+    return {k: int(v) for k, v in values.items() if isinstance(v, int | np.integer)}
 
 
 def save_checkpoint(
@@ -79,27 +175,50 @@ def save_checkpoint(
     *,
     replay: Mapping[str, np.ndarray] | None = None,
     keep: int = 2,
+    protect: Collection[Path] = (),
 ) -> Path:
-    """Write the next checkpoint atomically and delete all but the newest ``keep``."""
+    """Write the next checkpoint atomically (replay, .pt, then its manifest) and delete
+    the checkpoints older than the newest ``keep`` complete ones, except ``protect``."""
     folder.mkdir(parents=True, exist_ok=True)
-    existing = list_checkpoints(folder)
-    sequence = existing[0][0] + 1 if existing else 1
-    stem = f"ckpt-{sequence:012d}"
+    existing = stored_checkpoints(folder)
+    new = Stored(folder, existing[0].sequence + 1 if existing else 1)
     body = {"format": FORMAT, **state, "replay_file": None}
+    written: list[Path] = []
     if replay is not None:
-        name = f"{stem}.replay.npz"
-        _atomic(folder / name, lambda f: np.savez(f, **replay))
-        body["replay_file"] = name
-    path = folder / f"{stem}.pt"
-    _atomic(path, lambda f: torch.save(body, f))
+        _atomic(new.replay_path, lambda f: np.savez(f, **replay))
+        body["replay_file"] = new.replay_path.name
+        written.append(new.replay_path)
+    _atomic(new.path, lambda f: torch.save(body, f))
+    written.insert(0, new.path)
+    manifest = {
+        "format": MANIFEST_FORMAT,
+        "checkpoint": new.path.name,
+        "files": {p.name: {"bytes": p.stat().st_size, "sha256": sha256_of(p)} for p in written},
+        "totals": _totals(state),
+    }
+    text = (json.dumps(manifest, indent=1) + "\n").encode()
+    _atomic(new.manifest_path, lambda f: f.write(text))
     _fsync_dir(folder)
-    for _, old in list_checkpoints(folder)[keep:]:
-        old.unlink(missing_ok=True)
-        old.with_name(old.name[: -len(".pt")] + ".replay.npz").unlink(missing_ok=True)
+    _rotate(folder, keep, {Path(p).name for p in protect})
     for stray in folder.glob(".ckpt-*.tmp"):  # left by a process killed mid-write
         if not _pid_alive(stray):
             stray.unlink(missing_ok=True)
-    return path
+    return new.path
+
+
+def _rotate(folder: Path, keep: int, protect: set[str]) -> None:
+    """Delete what is older than the newest ``keep`` complete checkpoints, except the
+    checkpoints with a file in ``protect``."""
+    stored = stored_checkpoints(folder)
+    complete = [s for s in stored if s.manifest_path.exists() and s.path.exists()]
+    if len(complete) <= keep:
+        return
+    oldest_kept = complete[keep - 1].sequence if keep > 0 else complete[0].sequence + 1
+    for s in stored:
+        if s.sequence >= oldest_kept or any(p.name in protect for p in s.files()):
+            continue
+        for p in (s.path, s.replay_path, s.manifest_path):  # the manifest last
+            p.unlink(missing_ok=True)
 
 
 def _pid_alive(tmp: Path) -> bool:
@@ -113,33 +232,144 @@ def _pid_alive(tmp: Path) -> bool:
     return pid != os.getpid()
 
 
-def read_checkpoint(path: Path) -> Checkpoint:
-    """Load one checkpoint (``ValueError`` if it is not a readable one of this format)."""
+def read_manifest(stored: Stored) -> dict[str, Any]:
+    """A checkpoint's manifest (``CheckpointError`` if missing or not one)."""
+    try:
+        manifest = json.loads(stored.manifest_path.read_bytes())
+    except FileNotFoundError:
+        raise CheckpointError(
+            f"{stored.manifest_path.name} missing (the checkpoint was never completed)"
+        ) from None
+    except (OSError, ValueError) as e:
+        raise CheckpointError(
+            f"{stored.manifest_path.name}: not a readable manifest ({e})"
+        ) from None
+    files = manifest.get("files") if isinstance(manifest, dict) else None
+    if manifest.get("format") != MANIFEST_FORMAT or not isinstance(files, dict):
+        raise CheckpointError(f"{stored.manifest_path.name}: not a manifest of format 1")
+    return manifest
+
+
+def verify(stored: Stored, *, replay: bool = True) -> dict[str, Any]:
+    """Check every file a checkpoint's manifest names (with ``replay=False``, all but its
+    replay file) against the manifest's size and SHA-256; return the manifest."""
+    manifest = read_manifest(stored)
+    for name, entry in manifest["files"].items():
+        if not replay and name.endswith(".replay.npz"):
+            continue
+        path = stored.folder / name
+        try:
+            size = path.stat().st_size
+        except FileNotFoundError:
+            raise CheckpointError(f"{name} missing") from None
+        expected = entry.get("bytes") if isinstance(entry, dict) else None
+        if size != expected:
+            raise CheckpointError(f"{name} is {size} bytes, its manifest says {expected}")
+        if sha256_of(path) != entry.get("sha256"):
+            raise CheckpointError(f"{name}: its SHA-256 differs from its manifest's")
+    return manifest
+
+
+def _has_manifests(stored: list[Stored]) -> bool:
+    return any(s.manifest_path.exists() for s in stored)
+
+
+def select(folder: Path, *, replay: bool = True) -> Selection:
+    """The newest checkpoint whose files match its manifest (see ``Selection``). In a
+    folder without any manifest (written before manifests) the newest ``.pt``, unverified."""
+    found = stored_checkpoints(folder)
+    selection = Selection(found=found)
+    legacy = not _has_manifests(found)
+    for stored in found:
+        if legacy:
+            if stored.path.exists():
+                selection.chosen = stored
+                return selection
+            continue
+        try:
+            selection.manifest = verify(stored, replay=replay)
+        except CheckpointError as e:
+            selection.skipped.append((stored, str(e)))
+            continue
+        selection.chosen = stored
+        return selection
+    return selection
+
+
+def read_checkpoint(path: Path, *, replay: bool = True) -> Checkpoint:
+    """Verify (when it has a manifest) and load one checkpoint; with ``replay`` also its
+    replay file. ``CheckpointError`` says which file is wrong and how."""
+    m = re.fullmatch(r"ckpt-(\d{12})\.pt", path.name)
+    stored = Stored(path.parent, int(m.group(1))) if m else None
+    verified = stored is not None and stored.manifest_path.exists()
+    if verified:
+        verify(stored, replay=replay)
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # a truncated or foreign file: pickle, zip or torch errors
-        raise ValueError(f"{path.name}: not a readable checkpoint ({e})") from None
+        raise CheckpointError(f"{path.name}: not a readable checkpoint ({e})") from None
     if not isinstance(state, dict) or state.get("format") != FORMAT:
-        raise ValueError(f"{path.name}: expected checkpoint format {FORMAT}")
-    replay = None
-    if state.get("replay_file"):
+        raise CheckpointError(f"{path.name}: expected checkpoint format {FORMAT}")
+    arrays = None
+    if replay and state.get("replay_file"):
+        name = state["replay_file"]
         try:
-            with np.load(path.parent / state["replay_file"], allow_pickle=False) as npz:
-                replay = {k: npz[k] for k in npz.files}
-        except (OSError, ValueError) as e:
-            log.warning("%s: replay file unreadable, resuming without replay (%s)", path.name, e)
-    m = _NAME.fullmatch(path.name)
-    return Checkpoint(path, int(m.group(1)) if m else 0, state, replay)
+            with np.load(path.parent / name, allow_pickle=False) as npz:
+                arrays = {k: npz[k] for k in npz.files}
+        except Exception as e:  # BadZipFile, OSError, ValueError, EOFError ...
+            raise CheckpointError(f"{name}: not a readable replay file ({e})") from None
+    return Checkpoint(path, stored.sequence if stored else 0, state, arrays, verified)
 
 
-def load_newest(folder: Path) -> Checkpoint | None:
-    """The newest checkpoint that loads, trying older ones if newer ones are damaged."""
-    for _, path in list_checkpoints(folder):
+def none_usable(found: list[Stored], skipped: list[tuple[Stored, str]]) -> str:
+    """One line naming every checkpoint of a folder and what is wrong with it."""
+    folder = found[0].folder if found else Path(".")
+    why = "; ".join(reason for _, reason in skipped) or "none loads"
+    hint = ""
+    if any(".replay.npz" in reason for _, reason in skipped):
+        hint = "; --no-replay resumes from the newest .pt without its replay"
+    return f"no usable checkpoint in {folder} ({why}); nothing was changed or deleted{hint}"
+
+
+def load_newest(
+    folder: Path,
+    *,
+    replay: bool = True,
+    on_skip: Callable[[Path, str], None] | None = None,
+) -> Checkpoint | None:
+    """The newest checkpoint that verifies and loads (see the module docstring).
+
+    None when ``folder`` holds no checkpoint at all; ``CheckpointError`` naming every
+    file when it holds some and none can be used. ``on_skip(path, reason)`` hears of
+    each newer checkpoint passed over (default: a warning in the log).
+    """
+    found = stored_checkpoints(folder)
+    legacy = not _has_manifests(found)
+    skipped: list[tuple[Stored, str]] = []
+    for stored in found:
         try:
-            return read_checkpoint(path)
-        except ValueError as e:
-            log.warning("skipping checkpoint: %s", e)
+            if not stored.path.exists():
+                raise CheckpointError(f"{stored.path.name} missing")
+            if not legacy and not stored.manifest_path.exists():
+                raise CheckpointError(
+                    f"{stored.manifest_path.name} missing (the checkpoint was never completed)"
+                )
+            ckpt = read_checkpoint(stored.path, replay=replay)
+        except CheckpointError as e:
+            skipped.append((stored, str(e)))
+            (on_skip or _log_skip)(stored.path, str(e))
+            continue
+        if not ckpt.verified:
+            log.warning("%s: no manifest (written before manifests): loaded unverified",
+                        stored.path.name)  # fmt: skip
+        return ckpt
+    if found:
+        raise CheckpointError(none_usable(found, skipped))
     return None
+
+
+def _log_skip(path: Path, reason: str) -> None:
+    log.warning("skipping checkpoint %s: %s", path.name, reason)
 
 
 class VersionReservation:

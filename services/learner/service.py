@@ -27,6 +27,7 @@ import logging
 import os
 import queue
 import time
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -67,6 +68,12 @@ WAIT_FOR_EXPERIENCE_S = 0.05
 EPSILON_STEP = 0.01
 
 
+def _update_metric(name: str) -> str:
+    """The gauge of one update metric: Q means (``q_mean``, ``q_mean_<g>``,
+    ``meta_q_mean``) under ``q.``, losses under ``loss.``."""
+    return f"q.{name}" if "q_mean" in name else f"loss.{name}"
+
+
 def default_torch_threads() -> int:
     """All cores but one (simulators need some), at least one."""
     return max(1, (os.cpu_count() or 2) - 1)
@@ -75,6 +82,7 @@ def default_torch_threads() -> int:
 class LearnerService:
     def __init__(self, ctx: ServiceContext, stop: StopSignal) -> None:
         self.ctx, self.stop = ctx, stop
+        self.no_replay = bool(ctx.options.get("no_replay", False))
         exp = ctx.experiment
         self.settings = exp.learner
         torch.set_num_threads(self.settings.torch_threads or default_torch_threads())
@@ -105,21 +113,43 @@ class LearnerService:
         self.waited_s = 0.0
         """Total seconds the learner thread waited for experience (a metrics counter)."""
         self._busy_since = time.monotonic()
-        self._meters = {name: RateMeter() for name in ("updates", "inserts", "episodes")}
+        self.damaged: list[Path] = []
+        """Checkpoints the resume found damaged: kept for the user, never rotated away."""
         self._resume()
+        self._meters = {  # from the restored totals: a resumed run's first rate is real
+            "updates": RateMeter(start=self.core.update_count),
+            "inserts": RateMeter(start=self.core.transitions_inserted),
+            "episodes": RateMeter(start=self.core.episodes),
+        }
         self.board = Board.of_service(ctx, purge_step=self.core.update_count or None)
         """TensorBoard files: the metrics and health at the update count (services/board.py)."""
 
     # -- start-up ----------------------------------------------------------------------
     def _resume(self) -> None:
         """Restore the newest complete checkpoint of the run folder, if there is one, and
-        choose the first weights version so versions rise strictly across restarts."""
-        ckpt = load_newest(self.ctx.folder.checkpoints)
+        choose the first weights version so versions rise strictly across restarts.
+
+        Every checkpoint is verified before it is used; a damaged newer one is skipped
+        with a warning (and kept). When checkpoints exist and none can be used, this
+        raises ``CheckpointError`` naming them: the run is never restarted from zero.
+        ``--no-replay`` resumes the newest state without reading its replay file."""
+        replay_wanted = self.settings.checkpoint_replay and not self.no_replay
+
+        def skipped(path: Path, reason: str) -> None:
+            self.damaged.append(path)
+            log.warning("checkpoint %s is damaged, falling back to an older one: %s",
+                        path.name, reason)  # fmt: skip
+
+        ckpt = load_newest(self.ctx.folder.checkpoints, replay=replay_wanted, on_skip=skipped)
         state = ckpt.state if ckpt else {}
         if ckpt is not None:
-            replay = ckpt.replay if self.settings.checkpoint_replay else None
+            if self.damaged:
+                log.warning("resuming from %s, not the newest %s", ckpt.path.name,
+                            self.damaged[0].name)  # fmt: skip
+            if self.no_replay and self.settings.checkpoint_replay:
+                log.warning("--no-replay: resuming from %s with an empty replay", ckpt.path.name)
             try:
-                self.core.restore(state, replay)
+                self.core.restore(state, ckpt.replay)
             except (ValueError, KeyError, HddpgError) as e:
                 raise HddpgError(f"cannot resume from {ckpt.path}: {e}") from None
             log.info(
@@ -414,7 +444,7 @@ class LearnerService:
             "epsilon": epsilon,
             **core.lag.take(),
             **{f"sigma_{g}": s for g, s in enumerate(sigma)},
-            **{f"loss.{k}": v for k, v in core.last_losses.items()},
+            **{_update_metric(k): v for k, v in core.last_losses.items()},
             **{f"health.{k}": v for k, v in self.health.items()},
         }
         self.metrics.publish(counters, gauges)
@@ -428,7 +458,11 @@ class LearnerService:
         state["reserved"] = dict(self.reservation.reserved)
         replay = self.core.replay.state_arrays() if self.settings.checkpoint_replay else None
         path = save_checkpoint(
-            self.ctx.folder.checkpoints, state, replay=replay, keep=self.settings.keep_checkpoints
+            self.ctx.folder.checkpoints,
+            state,
+            replay=replay,
+            keep=self.settings.keep_checkpoints,
+            protect=self.damaged,
         )
         self.checkpoints_written += 1
         self._next_checkpoint = time.monotonic() + self.settings.checkpoint_every_s

@@ -95,7 +95,8 @@ def test_a_checkpoint_that_is_not_ours_is_refused(tmp_path):
     torch.save({"format": 99}, path)
     with pytest.raises(ValueError, match="format"):
         read_checkpoint(path)
-    assert load_newest(tmp_path) is None
+    with pytest.raises(ValueError, match="no usable checkpoint"):  # never a silent restart
+        load_newest(tmp_path)
 
 
 def test_a_writer_killed_mid_checkpoint_leaves_the_previous_one_usable(tmp_path):

@@ -67,7 +67,11 @@ def test_the_view_shows_a_simulator_whose_token_went_as_gone():
     state.take(TapItem(0.0, "hddpg/v1/r/alive/sim/2", "", b"", "leave", liveliness=True))
     console = Console(record=True, width=160)
     console.print(render(state, "run r"))
-    rows = [line for line in console.export_text().splitlines() if "│" in line and " 7 " in line]
+    rows = [
+        line
+        for line in console.export_text().splitlines()
+        if line.startswith("  ") and " 7 " in line
+    ]
     assert len(rows) == 2 and "yes" in rows[0] and "gone" in rows[1]
     assert state.changes == ["sim/1 joined", "sim/2 joined", "sim/2 left"]
     assert format_alive("hddpg/v1/r/alive/sim/2", "leave") == "r alive sim/2 left"
@@ -88,7 +92,9 @@ def args(**kw) -> argparse.Namespace:
 def test_a_run_is_resumed_only_with_its_own_config(tmp_path):
     exp, folder, resumed = resolve_run(args(config="configs/smoke.toml", runs_dir=tmp_path))
     assert exp.agent.algorithm == "hddpg"
-    assert not resumed and folder.exists() and folder.run_id.startswith("smoke-")
+    assert not resumed and folder.run_id.startswith("smoke-")
+    assert not folder.path.exists()  # made only once the start can no longer be refused
+    folder.create(exp.source)
     again = resolve_run(args(run=folder.run_id, runs_dir=tmp_path))
     assert again[2] and again[1].path == folder.path
     with pytest.raises(ConfigError, match="another config"):
@@ -103,6 +109,7 @@ def test_overrides_and_seed_are_written_into_the_run_folder_and_resumed_from_it(
     new = args(config="configs/smoke.toml", runs_dir=tmp_path, run="s3", seed=3)
     exp, folder, _ = resolve_run(argparse.Namespace(**{**vars(new), "set": ["sim.count=1"]}))
     assert (exp.run.seed, exp.sim.count) == (3, 1)
+    folder.create(exp.source)
     saved = load_toml(folder.config)  # what the children read
     assert (saved["run"]["seed"], saved["sim"]["count"]) == (3, 1)
     resumed, _, was_resumed = resolve_run(args(run="s3", runs_dir=tmp_path))
