@@ -14,27 +14,58 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Generic, Literal, TypeVar, cast, overload
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from agents.common.spec import IMAGE_SIZE
+from agents.common.spec import IMAGE_SIZE, ObservationError
 
 Pooling = Literal["avg", "max"]
 
+M = TypeVar("M", bound=nn.Module)
+ModuleT = TypeVar("ModuleT", bound=nn.Module)
 
-def image_to_float(image: torch.Tensor, offset: float = 0.0) -> torch.Tensor:
+
+class LayerList(nn.ModuleList, Generic[M]):
+    """``nn.ModuleList`` whose items are all ``M``: indexing and iterating give an ``M``
+    (torch types them as plain ``nn.Module``). Same parameters, names and behaviour."""
+
+    def __init__(self, modules: Iterable[M] = ()) -> None:
+        super().__init__(modules)
+
+    @overload
+    def __getitem__(self, idx: slice) -> LayerList[M]: ...
+    @overload
+    def __getitem__(self, idx: int) -> M: ...
+    def __getitem__(self, idx: int | slice) -> M | LayerList[M]:
+        return cast("M | LayerList[M]", super().__getitem__(idx))
+
+    def __iter__(self) -> Iterator[M]:
+        return cast(Iterator[M], super().__iter__())
+
+
+def channels_last(module: ModuleT) -> ModuleT:
+    """``module`` with its 4-d parameters in ``channels_last`` memory (in place)."""
+    # torch's stubs for Module.to omit the memory_format keyword that Module.to accepts
+    module.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+    return module
+
+
+def image_to_float(image: torch.Tensor | None, offset: float = 0.0) -> torch.Tensor:
     """uint8 ``(B, k, H, W)`` → float32 in [0, 1] minus ``offset``, channels_last: the one
     place images are scaled. ``offset`` 0.5 centres the pixels in [−0.5, 0.5].
 
     Reordering the (4x smaller) uint8 array to NHWC first and converting it contiguously
     is the fastest of the orders we measured on CPU (a strided uint8 → float32
-    channels_last copy is ~3x slower).
+    channels_last copy is ~3x slower). ``ObservationError`` if ``image`` is None (an
+    image network fed an image-free observation).
     """
+    if image is None:
+        raise ObservationError("observation.image: expected uint8 (B, k, 64, 64), got None")
     nhwc = image.permute(0, 2, 3, 1).contiguous().float().mul_(1.0 / 255.0)
     if offset:
         nhwc.sub_(offset)
@@ -63,7 +94,7 @@ class MlpConv(nn.Module):
     def __init__(self, in_ch: int, out_ch: int, kernel: int, stride: int, n: int = 2) -> None:
         super().__init__()
         self.conv = nn.Conv2d(in_ch, out_ch, kernel, stride)
-        self.perceptrons = nn.ModuleList(nn.Conv2d(out_ch, out_ch, 1) for _ in range(n))
+        self.perceptrons = LayerList(nn.Conv2d(out_ch, out_ch, 1) for _ in range(n))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = F.relu_(self.conv(x))
@@ -71,13 +102,17 @@ class MlpConv(nn.Module):
             x = F.relu_(p(x))
         return x
 
+    if TYPE_CHECKING:  # what calling the module (hooks included) returns
+
+        def __call__(self, x: torch.Tensor) -> torch.Tensor: ...
+
 
 class ConvStack(nn.Module):
     """Convs and mlpconvs in sequence, ReLU after each, no padding."""
 
     def __init__(self, in_ch: int, layers: Sequence[ConvSpec], perceptrons: int = 2) -> None:
         super().__init__()
-        mods: list[nn.Module] = []
+        mods: list[MlpConv | nn.Conv2d] = []
         size, ch = IMAGE_SIZE, in_ch
         for spec in layers:
             if spec.kind == "mlpconv":
@@ -85,14 +120,18 @@ class ConvStack(nn.Module):
             else:
                 mods.append(nn.Conv2d(ch, spec.channels, spec.kernel, spec.stride))
             size, ch = conv_out_size(size, spec.kernel, spec.stride), spec.channels
-        self.layers = nn.ModuleList(mods)
+        self.layers = LayerList(mods)
         self.out_channels, self.out_size = ch, size
-        self.to(memory_format=torch.channels_last)
+        channels_last(self)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         for layer in self.layers:
             x = layer(x) if isinstance(layer, MlpConv) else F.relu_(layer(x))
         return x
+
+    if TYPE_CHECKING:
+
+        def __call__(self, x: torch.Tensor) -> torch.Tensor: ...
 
 
 def global_pool(maps: torch.Tensor, kind: Pooling) -> torch.Tensor:
@@ -108,6 +147,8 @@ def flatten_maps(maps: torch.Tensor) -> torch.Tensor:
 class SensorScale(nn.Module):
     """Divide sensors by fixed per-element scales (not learned, not exported)."""
 
+    inv_scale: torch.Tensor
+
     def __init__(self, scale: Sequence[float]) -> None:
         super().__init__()
         self.register_buffer(
@@ -117,6 +158,10 @@ class SensorScale(nn.Module):
     def forward(self, sensors: torch.Tensor) -> torch.Tensor:
         return sensors * self.inv_scale
 
+    if TYPE_CHECKING:
+
+        def __call__(self, sensors: torch.Tensor) -> torch.Tensor: ...
+
 
 def init_output(layer: nn.Linear, bound: float) -> None:
     """Lillicrap's final-layer init: weights and biases uniform in [−bound, bound]."""
@@ -124,7 +169,7 @@ def init_output(layer: nn.Linear, bound: float) -> None:
     nn.init.uniform_(layer.bias, -bound, bound)
 
 
-def he_init_(layers: Sequence[nn.Module]) -> None:
+def he_init_(layers: Sequence[nn.Conv2d | nn.Linear]) -> None:
     """He et al. (2015) fan-in initialisation for layers a ReLU follows: weights normal
     with variance 2/fan_in, biases 0 — each layer keeps its input's signal variance.
 
@@ -135,7 +180,8 @@ def he_init_(layers: Sequence[nn.Module]) -> None:
     positive for any probe state (docs/REPRODUCTION.md)."""
     for layer in layers:
         nn.init.kaiming_normal_(layer.weight, mode="fan_in", nonlinearity="relu")
-        nn.init.zeros_(layer.bias)
+        if layer.bias is not None:
+            nn.init.zeros_(layer.bias)
 
 
 class Mlp(nn.Module):
@@ -144,13 +190,18 @@ class Mlp(nn.Module):
     def __init__(self, in_dim: int, hidden: Sequence[int], out_dim: int, out_init: float) -> None:
         super().__init__()
         dims = [in_dim, *hidden, out_dim]
-        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(dims))
+        self.layers = LayerList(nn.Linear(a, b) for a, b in itertools.pairwise(dims))
         init_output(self.layers[-1], out_init)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         for layer in self.layers[:-1]:
             x = F.relu_(layer(x))
-        return self.layers[-1](x)
+        out: torch.Tensor = self.layers[-1](x)
+        return out
+
+    if TYPE_CHECKING:
+
+        def __call__(self, x: torch.Tensor) -> torch.Tensor: ...
 
 
 class ActionCritic(nn.Module):
@@ -179,7 +230,7 @@ class ActionCritic(nn.Module):
         layers = []
         for i, (a, b) in enumerate(itertools.pairwise(dims)):
             layers.append(nn.Linear(a + (action_dim if i == action_layer else 0), b))
-        self.layers = nn.ModuleList(layers)
+        self.layers = LayerList(layers)
         self.out = nn.Linear(dims[-1], n_out)
         init_output(self.out, out_init)
         self.action_layer, self.action_dim = action_layer, action_dim
@@ -204,7 +255,12 @@ class ActionCritic(nn.Module):
         return self.hidden_layers(features, action)[-1]
 
     def forward(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.out(self.hidden(features, action))
+        q: torch.Tensor = self.out(self.hidden(features, action))
+        return q
+
+    if TYPE_CHECKING:
+
+        def __call__(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor: ...
 
     def per_head(self, features: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Q_g(s, a_g) for every head g at its own action: ``actions`` (G, B, A) → (G, B).
@@ -239,7 +295,8 @@ class GroupedMlp(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Shared input ``(B, in)`` → ``(G, B, out)``."""
-        w0, b0 = self.weights[0], self.biases[0]
+        w0: torch.Tensor = self.weights[0]
+        b0: torch.Tensor = self.biases[0]
         g, a, b = w0.shape
         h = (x @ w0.permute(1, 0, 2).reshape(a, g * b)).view(-1, g, b).transpose(0, 1)
         h = h + b0.unsqueeze(1)
@@ -256,6 +313,10 @@ class GroupedMlp(nn.Module):
             if i < n - 1:
                 h = F.relu_(h)
         return h
+
+    if TYPE_CHECKING:
+
+        def __call__(self, x: torch.Tensor) -> torch.Tensor: ...
 
 
 def count_parameters(module: nn.Module) -> int:
@@ -306,6 +367,10 @@ class FeatureTrunk(nn.Module):
         if self.sensor_fusion:
             parts.append(self.sensors(sensors))
         return parts[0] if len(parts) == 1 else torch.cat(parts, dim=1)
+
+    if TYPE_CHECKING:
+
+        def __call__(self, image: torch.Tensor | None, sensors: torch.Tensor) -> torch.Tensor: ...
 
 
 def original_cnn_layers(channels: Sequence[int]) -> list[ConvSpec]:

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TypeAlias
 
 import numpy as np
+import numpy.typing as npt
 import torch
 
 from hddpg.errors import ConfigError, HddpgError
@@ -21,6 +22,11 @@ IMAGE_SIZE = 64
 
 THESIS_ACTION_MAX = 5.0
 """Action values lie in [-5, 5] thesis units (§3.5); equals services.sim.units.THESIS_ACTION_MAX."""
+
+
+Observation: TypeAlias = Mapping[str, npt.ArrayLike]
+"""One observation: ``{"image": uint8 (k, 64, 64), "sensors": float32 (d,)}``, ``image``
+absent in the image-free variant; ``ObsSpec.check`` checks it."""
 
 
 class ObservationError(HddpgError, ValueError):
@@ -52,7 +58,7 @@ class ObsSpec:
     def image_shape(self) -> tuple[int, int, int]:
         return (self.frame_stack, IMAGE_SIZE, IMAGE_SIZE)
 
-    def check(self, obs: Mapping[str, Any]) -> tuple[np.ndarray | None, np.ndarray]:
+    def check(self, obs: Observation) -> tuple[np.ndarray | None, np.ndarray]:
         """Validate one observation and return (image uint8 | None, sensors float32)."""
         if not isinstance(obs, Mapping):
             raise ObservationError(f"observation: expected a mapping, got {type(obs).__name__}")
@@ -78,7 +84,7 @@ class ObsSpec:
         return image, sensors
 
     def to_tensors(
-        self, obs: Mapping[str, Any], device: torch.device
+        self, obs: Observation, device: torch.device
     ) -> tuple[torch.Tensor | None, torch.Tensor]:
         """One observation as a batch of one: (image uint8 (1,k,64,64) | None, sensors (1,d))."""
         image, sensors = self.check(obs)
