@@ -9,11 +9,12 @@ One row per run folder (a folder with a ``config.toml``), newest first:
   hand); ``finished`` when the learner's episode count reached the latest start's
   target; ``stopped`` otherwise. Simulators on other machines are not seen;
 - **episodes** — done / target: done is the newest checkpoint's global episode count
-  (read without loading its tensors), or ``≥`` the newest test's episode when the run has
-  no checkpoint (a folder of ``docs/results``); target is the latest start's;
+  (its manifest's totals; read without loading tensors from a checkpoint older than
+  manifests), else what ``hddpg up`` counted when it stopped (``run.json``), else ``≥``
+  the newest test's episode (a folder of ``docs/results``); target is the latest start's;
 - **best test** — the best compound success rate (and its episode), or, for runs with
   basic tests only, the best mean reward per action over the actors;
-- **last checkpoint** — its number, update count and age;
+- **last checkpoint** — its number, update count and age (not verified: a resume does that);
 - **age** — since the run first started (``run.json``), else since its config was written.
 """
 
@@ -77,8 +78,10 @@ def _command_lines() -> list[list[str]]:
 def is_running(folder: RunFolder, info: dict[str, Any], commands: list[list[str]]) -> bool:
     """Whether one of ``commands`` (argv of live processes) belongs to the run."""
     starts = info.get("starts") or []
-    recorded = starts[-1].get("commands", {}) if starts else {}
-    known = [list(c) for c in recorded.values() if isinstance(c, list)]
+    recorded = starts[-1].get("commands") if starts and isinstance(starts[-1], dict) else None
+    known = (
+        [c for c in recorded.values() if isinstance(c, list)] if isinstance(recorded, dict) else []
+    )
     for argv in commands:
         if argv in known:
             return True
@@ -100,24 +103,45 @@ def _names_run(argv: list[str], folder: RunFolder) -> bool:
     return True
 
 
-def newest_checkpoint(folder: RunFolder) -> tuple[int, Path, dict[str, Any]] | None:
-    """(number, path, state) of the newest readable checkpoint, tensors not loaded
-    (``torch.load(mmap=True)``); None when there is none."""
-    from services.learner.checkpoint import list_checkpoints
+def newest_checkpoint(folder: RunFolder) -> tuple[int, Path, dict[str, int]] | None:
+    """(number, file, totals) of the newest complete checkpoint: the ``totals`` of its
+    manifest (episodes, updates, ...), or for one written before manifests the same
+    figures read from the ``.pt`` without loading its tensors (``torch.load(mmap=True)``);
+    None when there is none. Nothing is verified: that is the resume's job."""
+    from services.learner.checkpoint import stored_checkpoints
 
-    found = list_checkpoints(folder.checkpoints)
-    if not found:
-        return None
+    for stored in stored_checkpoints(folder.checkpoints):
+        if not stored.path.exists():
+            continue
+        if stored.manifest_path.exists():
+            try:
+                totals = json.loads(stored.manifest_path.read_text()).get("totals", {})
+            except (OSError, ValueError):
+                continue  # a damaged manifest: the checkpoint before it
+            if isinstance(totals, dict):
+                return stored.sequence, stored.manifest_path, totals
+            continue
+        totals = _totals_of_pt(stored.path)
+        if totals is not None:
+            return stored.sequence, stored.path, totals
+    return None
+
+
+def _totals_of_pt(path: Path) -> dict[str, int] | None:
+    """A pre-manifest checkpoint's episodes and update count (None: unreadable)."""
     import torch
 
-    for sequence, path in found:
-        try:
-            state = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
-        except Exception:  # a damaged file: the one before it
-            continue
-        if isinstance(state, dict):
-            return sequence, path, state
-    return None
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+    except Exception:  # a damaged file: pickle, zip or torch errors
+        return None
+    if not isinstance(state, dict):
+        return None
+    learner = state.get("learner")
+    totals = {"episodes": state.get("episodes")}
+    if isinstance(learner, dict):
+        totals["updates"] = learner.get("update_count")
+    return {k: int(v) for k, v in totals.items() if isinstance(v, int)}
 
 
 def best_test(results: list[dict[str, Any]]) -> tuple[str | None, float | None, int | None]:
@@ -147,23 +171,23 @@ def summarise(folder: RunFolder, commands: list[list[str]]) -> RunSummary:
 
     info = folder.read_info()
     starts = info.get("starts") or []
+    last = starts[-1] if starts and isinstance(starts[-1], dict) else {}
     algorithm, scenario = info.get("algorithm"), info.get("scenario")
     if algorithm is None or scenario is None:
         algorithm, scenario = _from_config(folder.config)
-    target = starts[-1].get("episodes") if starts else None
+    target = last.get("episodes")
     results = read_eval_log(folder.eval_log)
     kind, value, at = best_test(results)
     ckpt = newest_checkpoint(folder)
     done, lower_bound = None, False
     ckpt_updates = ckpt_time = None
     if ckpt is not None:
-        _, path, state = ckpt
-        done = int(state.get("episodes", 0))
-        learner = state.get("learner")
-        if isinstance(learner, dict) and "update_count" in learner:
-            ckpt_updates = int(learner["update_count"])
+        _, path, totals = ckpt
+        done, ckpt_updates = totals.get("episodes"), totals.get("updates")
         ckpt_time = path.stat().st_mtime
-    elif results:
+    if done is None and isinstance(last.get("episodes_done"), int):
+        done = int(last["episodes_done"])  # what hddpg up counted when it stopped
+    if done is None and results:
         done, lower_bound = max(int(r.get("global_episode", 0)) for r in results), True
     if is_running(folder, info, commands):
         status = "running"

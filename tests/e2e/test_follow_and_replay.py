@@ -165,7 +165,8 @@ def test_tensorboard_files_hold_what_the_run_published_tested_and_logged(finishe
         in_episodes = sum(v for _, v in sim["sim/episode_steps"])
         assert 0 <= steps - in_episodes < MAX_STEPS  # and the unfinished last episode's
         returns = [v for _, v in sim["sim/episode_return"]]
-        assert same(np.mean(returns[-20:]), sim["sim/return_mean"][-1][1])
+        # (each return is float32 in the file: their mean within float32 rounding)
+        assert np.mean(returns[-20:]) == pytest.approx(sim["sim/return_mean"][-1][1], abs=1e-5)
         # at the global episode (both simulators' episodes), not this one's own count
         global_steps = [s for s, _ in sim["sim/episode_return"]]
         total = episodes_total(folder)
@@ -173,7 +174,12 @@ def test_tensorboard_files_hold_what_the_run_published_tested_and_logged(finishe
         assert global_steps[-1] > episodes and global_steps[-1] >= 0.75 * total, (
             global_steps[-1], episodes, total
         )  # fmt: skip
-        assert all(v > 0 for _, v in sim["sim/env_steps_per_s"][1:])
+        # its figures are those of its Metrics messages; the last, its final totals
+        assert sim["sim/env_steps"][-1][1] == steps
+        rates = {np.float32(m["gauges"]["env_steps_per_s"]) for _, m in watcher.history
+                 if (m["service"], m["instance"]) == ("sim", str(i))}  # fmt: skip
+        got = [v for _, v in sim["sim/env_steps_per_s"]]
+        assert max(got) > 0 and sum(np.float32(v) not in rates for v in got) <= 2
 
 
 def episodes_total(folder: Path) -> int:
