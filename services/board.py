@@ -13,7 +13,7 @@ runs/<run>/tb/learner/     step = the learner's update count
                              transitions_inserted (to read an update count as episodes)
     exploration/epsilon, exploration/sigma_<g>
     loss/<name>              the learner's update metrics (critic, actor, meta losses)
-    q/<name>                 Q means per head, where the learner files them under q.*
+    q/<name>                 Q means: q_mean_<g> per head, q_mean, meta_q_mean
     health/<name>            network health on the probe states, at the update it was
                              measured (the rows of health.jsonl)
 runs/<run>/tb/evaluator/   step = the global episode the test was taken at

@@ -98,7 +98,7 @@ def test_tensorboard_files_hold_what_the_run_published_tested_and_logged(finishe
     for _, m in watcher.history:
         if m["service"] == "learner":
             published.setdefault(int(m["counters"]["updates"]), []).append(m["gauges"])
-    q_heads = [t for t in learner if re.fullmatch(r"(loss|q)/q_mean_\d", t)]
+    q_heads = [t for t in learner if re.fullmatch(r"q/q_mean_\d", t)]
     assert len(q_heads) == 4, sorted(learner)
     for tag in ("learner/updates_per_s", "learner/achieved_u", "learner/replay_size",
                 "learner/policy_lag_versions_mean", "exploration/epsilon",
