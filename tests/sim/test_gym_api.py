@@ -12,7 +12,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gymnasium_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
+import scenarios.catalogue
+import scenarios.config
 import services.sim
+import services.sim.registry
 from hddpg.config import from_mapping
 from hddpg.errors import ConfigError
 from services.sim import SCENARIOS, EnvConfig, env_id, make_env
@@ -188,5 +191,20 @@ def test_every_step_info_has_the_contract_keys():
     assert info["meta_reward"] == 0.0
 
 
-def test_package_exports():
-    assert services.sim.EnvConfig is EnvConfig and callable(services.sim.make_env)
+def test_the_package_exports_the_catalogue_config_and_factory_it_documents():
+    assert sorted(services.sim.__all__) == [
+        "COMPOUND_SCENARIOS", "EnvConfig", "SCENARIOS", "env_id", "make_env", "register_envs",
+        "scenario_name",
+    ]  # fmt: skip
+    # each name is the one its home module defines, not a copy that could drift from it
+    assert services.sim.EnvConfig is scenarios.config.EnvConfig
+    assert services.sim.make_env is services.sim.registry.make_env
+    assert services.sim.SCENARIOS == scenarios.catalogue.SCENARIOS
+    assert set(services.sim.COMPOUND_SCENARIOS) < set(services.sim.SCENARIOS)
+    assert services.sim.env_id("Basic3") == "hddpg/P3AT-Basic3-v0"
+    assert services.sim.scenario_name("basic3") == "Basic3"
+    env = services.sim.make_env("DoorwayEscape", services.sim.EnvConfig(image=False, max_steps=7))
+    try:
+        assert env.unwrapped.max_steps == 7 and env.unwrapped.config.image is False
+    finally:
+        env.close()
