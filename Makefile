@@ -30,6 +30,7 @@ run: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy  # strict on the packages pyproject's [tool.mypy] files names
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis

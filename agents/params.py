@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from agents.common.layers import count_parameters
 from agents.common.spec import ObsSpec
-from agents.ddpg.config import DDPGConfig
+from agents.ddpg.config import DDPGConfig, Network, Sharing
 from agents.ddpg.networks import DDPGNetworks
 from agents.hddpg.config import HDDPGConfig
 from agents.hddpg.networks import HDDPGNetworks
@@ -68,8 +68,11 @@ def thesis_reading(n_tasks: int) -> tuple[int, int]:
     return 2 * n_tasks * fc_hidden(FLAT_FEATURES), (n_tasks + 1) * fc_hidden(POOLED_FEATURES)
 
 
-def ddpg_params(frames: int, **overrides: object) -> int:
-    return count_parameters(DDPGNetworks(DDPGConfig(**overrides), ObsSpec(frames, True)))
+def ddpg_params(
+    frames: int, *, network: Network, sharing: Sharing, sensor_fusion: bool = True
+) -> int:
+    config = DDPGConfig(network=network, sharing=sharing, sensor_fusion=sensor_fusion)
+    return count_parameters(DDPGNetworks(config, ObsSpec(frames, True)))
 
 
 def multi_ddpg_params(frames: int, n_tasks: int) -> int:
@@ -89,9 +92,8 @@ class Row:
 
 def single_task_rows(frames: int = 3) -> list[Row]:
     """Fig 3.2: one DDPG agent, original CNN vs proposed network."""
-    like = {"sharing": "none", "sensor_fusion": False}
-    orig = ddpg_params(frames, network="original_cnn", **like)
-    prop = ddpg_params(frames, network="proposed", **like)
+    orig = ddpg_params(frames, network="original_cnn", sharing="none", sensor_fusion=False)
+    prop = ddpg_params(frames, network="proposed", sharing="none", sensor_fusion=False)
     orig_37 = ddpg_params(frames, network="original_cnn", sharing="none")
     prop_37 = ddpg_params(frames, network="proposed", sharing="critic_only")
     t_orig, t_prop = thesis_reading(1)
@@ -135,6 +137,7 @@ def hddpg_breakdown(frames: int = 4, n_actors: int = 4) -> dict[str, int]:
     """Parameters of each part of the h-DDPG agent (§5.5) and its total."""
     net = HDDPGNetworks(HDDPGConfig(n_actors=n_actors), ObsSpec(frames, True))
     a = net.acting
+    assert a.shared_conv is not None and a.basic_mlpconv is not None  # built for images
     parts = {
         "shared conv (3 layers)": count_parameters(a.shared_conv),
         "meta critic (FC 512-256-G)": count_parameters(a.meta_critic),

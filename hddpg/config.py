@@ -136,7 +136,7 @@ def _coerce(tp: Any, value: Any, path: str) -> Any:
             choices = ", ".join(repr(a) for a in args)
             raise ConfigError(f"{path}: expected one of {choices}, got {value!r}")
         return value
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return from_mapping(tp, value, where=path)
     if origin is tuple:
         if not isinstance(value, list | tuple):

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from agents.core import AgentConfig
 from agents.registry import algorithm, load_config
 from hddpg.config import dump_toml, from_mapping, load_toml
 from hddpg.errors import ConfigError
@@ -194,7 +195,7 @@ class AgentSettings:
     """[agent]: the algorithm's name and its config dataclass."""
 
     algorithm: str
-    config: Any
+    config: AgentConfig
 
 
 @dataclass(frozen=True)

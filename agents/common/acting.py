@@ -8,10 +8,10 @@ simulator's exploration is reproducible and independent of torch's global RNG.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Generic, Literal, Protocol, TypeVar
 
 import numpy as np
+import numpy.typing as npt
 import torch
 from torch import nn
 
@@ -19,35 +19,53 @@ from agents.common.device import select_device
 from agents.common.noise import OUNoise
 from agents.common.spec import ObsSpec
 from agents.common.weights import load_weights
+from agents.core import AgentConfig, Decision, Observation
 from hddpg.errors import ConfigError
 
+__all__ = ["ContinuousPolicy", "Decision", "PolicyBase"]
 
-@dataclass(frozen=True)
-class Decision:
-    """What a policy decided: ``action`` float32 in thesis units, and which actor chose it
-    (for DQN: the index of the chosen fixed skill)."""
-
-    action: np.ndarray
-    actor: int
+N = TypeVar("N", bound=nn.Module)
 
 
-def build_acting(build: Any, seed: int) -> nn.Module:
+class ContinuousConfig(AgentConfig, Protocol):
+    """The action and OU settings of a continuous-action algorithm's config."""
+
+    @property
+    def action_max(self) -> float: ...
+    @property
+    def ou_theta(self) -> float: ...
+    @property
+    def ou_mu(self) -> float: ...
+    @property
+    def ou_dt(self) -> float: ...
+    @property
+    def noise_units(self) -> Literal["normalized", "thesis"]: ...
+
+
+C = TypeVar("C", bound=AgentConfig)
+CC = TypeVar("CC", bound=ContinuousConfig)
+
+
+def build_acting(build: Callable[[], N], seed: int) -> N:
     """Build a network with torch's global RNG seeded to ``seed``, restoring it afterwards."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         return build()
 
 
-class PolicyBase:
-    """Shared policy plumbing; each algorithm's ``Policy`` adds ``act`` and its exploration."""
+class PolicyBase(Generic[C, N]):
+    """Shared policy plumbing; each algorithm's ``Policy`` adds ``act`` and its exploration.
+
+    ``C`` is the algorithm's config dataclass, ``N`` its acting network (``self.network``);
+    every subclass satisfies ``agents.core.Policy``."""
 
     n_actors: int = 1
 
     def __init__(
         self,
-        config: Any,
+        config: C,
         spec: ObsSpec,
-        build: Callable[[], nn.Module],
+        build: Callable[[], N],
         device: str | torch.device | None,
     ) -> None:
         check_sensor_scale(config, spec)
@@ -72,7 +90,7 @@ class PolicyBase:
     def _noises(self) -> list[OUNoise]:
         return []
 
-    def _obs(self, obs: Mapping[str, Any]) -> tuple[torch.Tensor | None, torch.Tensor]:
+    def _obs(self, obs: Observation) -> tuple[torch.Tensor | None, torch.Tensor]:
         return self.spec.to_tensors(obs, self.device)
 
     def _check_actor(self, actor: int | None) -> None:
@@ -80,15 +98,15 @@ class PolicyBase:
             raise ConfigError(f"act: actor must be in 0..{self.n_actors - 1}, got {actor!r}")
 
 
-class ContinuousPolicy(PolicyBase):
+class ContinuousPolicy(PolicyBase[CC, N]):
     """A policy whose actors output continuous actions, explored with one OU process per
     episode whose intensity is the acting actor's σ_g."""
 
     def __init__(
         self,
-        config: Any,
+        config: CC,
         spec: ObsSpec,
-        build: Callable[[], nn.Module],
+        build: Callable[[], N],
         device: str | torch.device | None,
         sigma: float,
     ) -> None:
@@ -127,7 +145,7 @@ class ContinuousPolicy(PolicyBase):
         return Decision(action=action, actor=g)
 
 
-def check_sensor_scale(config: Any, spec: ObsSpec) -> None:
+def check_sensor_scale(config: AgentConfig, spec: ObsSpec) -> None:
     """The sensor scales must match the spec's sensors wherever sensors are used."""
     uses_sensors = getattr(config, "sensor_fusion", True) or not spec.image
     scale = config.sensor_scale
@@ -138,7 +156,7 @@ def check_sensor_scale(config: Any, spec: ObsSpec) -> None:
         )
 
 
-def check_sigma(sigma: Sequence[float], n: int) -> np.ndarray:
+def check_sigma(sigma: Sequence[float], n: int) -> npt.NDArray[np.float64]:
     """Per-actor OU intensities: ``n`` values (or one, broadcast), finite and >= 0."""
     s = np.asarray(sigma, dtype=np.float64).reshape(-1)
     if s.size == 1:
@@ -154,7 +172,7 @@ def check_epsilon(epsilon: float) -> float:
     return float(epsilon)
 
 
-def epsilon_greedy(q: np.ndarray, epsilon: float, rng: np.random.Generator) -> int:
+def epsilon_greedy(q: npt.NDArray[np.floating], epsilon: float, rng: np.random.Generator) -> int:
     """With probability ε a uniformly random index, otherwise argmax q (ties: lowest)."""
     if rng.random() < epsilon:
         return int(rng.integers(len(q)))
@@ -162,17 +180,22 @@ def epsilon_greedy(q: np.ndarray, epsilon: float, rng: np.random.Generator) -> i
 
 
 def add_noise(
-    action_norm: np.ndarray,
-    noise: np.ndarray,
+    action_norm: npt.NDArray[np.float32],
+    noise: npt.NDArray[np.float32],
     *,
     units: Literal["normalized", "thesis"],
     action_max: float,
-) -> np.ndarray:
+) -> npt.NDArray[np.float32]:
     """Noisy action in thesis units, clipped to [−action_max, action_max].
 
     ``action_norm`` is the actor's tanh output in [−1, 1]; ``noise`` is an OU sample whose
     σ is read in normalised units (1 = full range) or in thesis units (1 = 0.22 m/s).
     """
+    action: npt.NDArray[np.float32]
     if units == "normalized":
-        return (np.clip(action_norm + noise, -1.0, 1.0) * action_max).astype(np.float32)
-    return np.clip(action_norm * action_max + noise, -action_max, action_max).astype(np.float32)
+        action = (np.clip(action_norm + noise, -1.0, 1.0) * action_max).astype(np.float32)
+    else:
+        action = np.clip(action_norm * action_max + noise, -action_max, action_max).astype(
+            np.float32
+        )
+    return action

@@ -76,19 +76,20 @@ class Batch:
     def to_tensors(self, device: torch.device) -> TensorBatch:
         """Move to ``device`` (images stay uint8; networks scale them once, inside)."""
 
-        def t(a: np.ndarray | None) -> torch.Tensor | None:
-            if a is None:
-                return None
+        def t(a: np.ndarray) -> torch.Tensor:
             return torch.from_numpy(np.ascontiguousarray(a)).to(device, non_blocking=True)
 
+        def images(a: np.ndarray | None) -> torch.Tensor | None:
+            return None if a is None else t(a)
+
         return TensorBatch(
-            image=t(self.image),
+            image=images(self.image),
             sensors=t(self.sensors),
             action=t(self.action),
             actor=t(self.actor),
             rewards=t(self.rewards),
             meta_reward=t(self.meta_reward),
-            next_image=t(self.next_image),
+            next_image=images(self.next_image),
             next_sensors=t(self.next_sensors),
             terminated=t(self.terminated),
             truncated=t(self.truncated),

@@ -19,7 +19,7 @@ agree), so nothing large is kept.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import torch
@@ -66,7 +66,7 @@ class ReluProbe:
             self._handles.append(module.register_forward_hook(self._hook(name)))
         return self
 
-    def _hook(self, name: str):
+    def _hook(self, name: str) -> Callable[[nn.Module, object, torch.Tensor], None]:
         def hook(_module: nn.Module, _inputs: object, output: torch.Tensor) -> None:
             self.record(name, output)
 

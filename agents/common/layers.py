@@ -319,6 +319,13 @@ class GroupedMlp(nn.Module):
         def __call__(self, x: torch.Tensor) -> torch.Tensor: ...
 
 
+class LearnerNetworks(nn.Module):
+    """A learner's networks: ``acting`` (what a policy runs; its weights are exported) and
+    the critics beside it. Subclasses declare ``acting`` with their own acting type."""
+
+    acting: nn.Module
+
+
 def count_parameters(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters())
 

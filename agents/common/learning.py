@@ -10,45 +10,67 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, Generic, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
+import numpy.typing as npt
 import torch
 from torch import nn
 
 from agents.common.acting import build_acting, check_sensor_scale
 from agents.common.batch import Batch, TensorBatch
 from agents.common.device import select_device
+from agents.common.layers import LearnerNetworks
 from agents.common.optim import Owner
 from agents.common.schedules import performance_annealed
 from agents.common.spec import ObsSpec
 from agents.common.targets import soft_update
 from agents.common.weights import WeightsError, export_weights
+from agents.core import AgentConfig, Exploration, LearnerState
 from hddpg.errors import ConfigError
+
+__all__ = ["Exploration", "LearnerBase", "metrics", "named"]
 
 CHECKPOINT_FORMAT = 1
 
 
-@dataclass(frozen=True)
-class Exploration:
-    """What simulators should explore with now: per-actor OU σ and/or ε (None = n/a)."""
+@runtime_checkable
+class HasActorLr(Protocol):
+    """A config with one learning rate for its actors."""
 
-    sigma: tuple[float, ...] | None
-    epsilon: float | None
+    @property
+    def actor_lr(self) -> float: ...
 
 
-class LearnerBase:
-    """Subclasses set ``algorithm``, build ``owners`` and implement ``update``."""
+@runtime_checkable
+class AnnealsActorLr(HasActorLr, Protocol):
+    """A config that can anneal its actors' learning rate (§5.2)."""
+
+    @property
+    def actor_lr_annealing(self) -> bool: ...
+    @property
+    def actor_lr_min(self) -> float: ...
+
+
+C = TypeVar("C", bound=AgentConfig)
+N = TypeVar("N", bound=LearnerNetworks)
+
+
+class LearnerBase(Generic[C, N]):
+    """Subclasses set ``algorithm``, build ``owners`` and implement ``update``.
+
+    ``C`` is the algorithm's config dataclass, ``N`` its networks (``self.networks`` and
+    their target copy ``self.targets``); every subclass satisfies ``agents.core.Learner``.
+    """
 
     algorithm: str = ""
 
     def __init__(
         self,
-        config: Any,
+        config: C,
         spec: ObsSpec,
         device: str | torch.device | None,
-        build: Callable[[], nn.Module],
+        build: Callable[[], N],
         n_actors: int,
     ) -> None:
         check_sensor_scale(config, spec)
@@ -73,7 +95,7 @@ class LearnerBase:
         """Network health on fixed probe states (``agents/common/health.py``); {} if none."""
         return {}
 
-    def export_weights(self) -> dict[str, np.ndarray]:
+    def export_weights(self) -> dict[str, npt.NDArray[np.float32]]:
         """The acting weights as named float32 arrays: what ``Policy.load_weights`` takes."""
         return export_weights(self.networks.acting)
 
@@ -94,7 +116,7 @@ class LearnerBase:
     def batch_size(self) -> int:
         return int(self.config.batch_size)
 
-    def state_dict(self) -> dict[str, Any]:
+    def state_dict(self) -> LearnerState:
         return {
             "format": CHECKPOINT_FORMAT,
             "algorithm": self.algorithm,
@@ -106,7 +128,7 @@ class LearnerBase:
             "rng": self.rng.get_state(),
         }
 
-    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+    def load_state_dict(self, state: Mapping[str, object]) -> None:
         """Restore everything ``state_dict`` saved; ``WeightsError`` if it does not fit."""
         if not isinstance(state, Mapping):
             raise WeightsError("checkpoint: expected a mapping")
@@ -119,21 +141,28 @@ class LearnerBase:
         missing -= set(state)
         if missing:
             raise WeightsError(f"checkpoint: missing {sorted(missing)}")
-        if set(state["optimisers"]) != set(self.owners):
+        optimisers = _table(state, "optimisers")
+        if set(optimisers) != set(self.owners):
             raise WeightsError(
-                f"checkpoint.optimisers: expected {sorted(self.owners)}, "
-                f"got {sorted(state['optimisers'])}"
+                f"checkpoint.optimisers: expected {sorted(self.owners)}, got {sorted(optimisers)}"
             )
+        count, rng, performance = state["update_count"], state["rng"], state["test_performance"]
+        if not isinstance(count, int):
+            raise WeightsError(f"checkpoint.update_count: expected an int, got {count!r}")
+        if not isinstance(rng, torch.Tensor):
+            raise WeightsError(f"checkpoint.rng: expected a tensor, got {type(rng).__name__}")
+        if not isinstance(performance, list | tuple):
+            raise WeightsError(f"checkpoint.test_performance: expected a list, got {performance!r}")
         try:
-            self.networks.load_state_dict(state["networks"])
-            self.targets.load_state_dict(state["targets"])
+            self.networks.load_state_dict(_table(state, "networks"))
+            self.targets.load_state_dict(_table(state, "targets"))
             for name, o in self.owners.items():
-                o.load_state_dict(state["optimisers"][name])
+                o.load_state_dict(optimisers[name])
         except (RuntimeError, ValueError, KeyError) as e:
             raise WeightsError(f"checkpoint: does not fit this learner: {e}") from None
-        self.update_count = int(state["update_count"])
-        self.rng.set_state(state["rng"])
-        self.set_test_performance(state["test_performance"])
+        self.update_count = count
+        self.rng.set_state(rng)
+        self.set_test_performance(performance)
 
     # -- helpers --------------------------------------------------------------------
     def ownership(self) -> dict[str, list[str]]:
@@ -149,7 +178,7 @@ class LearnerBase:
         the config asks for it (``actor_lr_annealing``): μ_g = max{μ_min, (1 − p_g)·μ_π},
         the form of eq 5.3 (the thesis gives no schedule)."""
         c = self.config
-        if not getattr(c, "actor_lr_annealing", False):
+        if not (isinstance(c, AnnealsActorLr) and c.actor_lr_annealing):
             return
         lr = performance_annealed(self.test_performance, c.actor_lr, c.actor_lr_min)
         # all at the base rate: no scaling (keeps restored learners bit-identical)
@@ -160,9 +189,13 @@ class LearnerBase:
 
     def actor_learning_rates(self) -> list[float]:
         """The learning rate each actor currently steps with."""
+        c = self.config
+        if not isinstance(c, HasActorLr):
+            raise ConfigError(f"{self.algorithm}: its config has no actor_lr")
         if self.actor_lr_scale is None:
-            return [float(self.config.actor_lr)] * self.n_actors
-        return (self.actor_lr_scale * self.config.actor_lr).tolist()
+            return [float(c.actor_lr)] * self.n_actors
+        rates: list[float] = (self.actor_lr_scale * c.actor_lr).tolist()
+        return rates
 
     def _tensors(self, batch: Batch, n_rewards: int | None, action_dim: int) -> TensorBatch:
         batch.check(self.spec, action_dim=action_dim, n_rewards=n_rewards)
@@ -171,6 +204,14 @@ class LearnerBase:
     def _soft_update(self, phi: float) -> None:
         """Every target network follows its online network by eq 4.4."""
         soft_update(list(self.targets.parameters()), list(self.networks.parameters()), phi)
+
+
+def _table(state: Mapping[str, object], key: str) -> Mapping[str, Any]:
+    """``state[key]`` as the mapping a checkpoint holds there (a torch state dict)."""
+    value = state[key]
+    if not isinstance(value, Mapping):
+        raise WeightsError(f"checkpoint.{key}: expected a mapping, got {type(value).__name__}")
+    return value
 
 
 def named(module: nn.Module, prefix: str) -> list[tuple[str, nn.Parameter]]:

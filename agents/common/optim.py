@@ -14,6 +14,7 @@ from typing import Literal
 
 import torch
 from torch import nn
+from torch.optim.optimizer import StateDict
 
 L2Style = Literal["gradient", "decoupled"]
 
@@ -86,6 +87,7 @@ class Owner:
         self.lrs = [float((lrs or {}).get(n, lr)) for n in self.names]
         self.measure = False
         self.norms: dict[str, float] = {}
+        self.optimizer: torch.optim.Optimizer
         if optimizer is None:
             # fused: one kernel for all owned tensors, 3x faster than the per-tensor loop on CPU
             groups = [
@@ -134,7 +136,7 @@ class Owner:
     @torch.no_grad()
     def _norms(self, grads: Sequence[torch.Tensor]) -> dict[str, float]:
         """‖W‖, ‖∇ TD‖ and ‖coef·W‖ over the owned weights, and each layer's L2/TD ratio."""
-        w = [self.params[i] for i in self.weights]
+        w: list[torch.Tensor] = [self.params[i] for i in self.weights]
         g = [grads[i] for i in self.weights]
         w_norm = torch.stack(torch._foreach_norm(w)).tolist()
         g_norm = torch.stack(torch._foreach_norm(g)).tolist()
@@ -148,8 +150,8 @@ class Owner:
             out[f"l2_over_td.{layer}"] = self.l2 * wn / max(gn, 1e-12)
         return out
 
-    def state_dict(self) -> dict:
+    def state_dict(self) -> StateDict:
         return self.optimizer.state_dict()
 
-    def load_state_dict(self, state: dict) -> None:
+    def load_state_dict(self, state: StateDict) -> None:
         self.optimizer.load_state_dict(state)

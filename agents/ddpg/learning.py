@@ -38,6 +38,7 @@ def parameter_owners(net: DDPGNetworks, config: DDPGConfig) -> dict[str, Owner]:
     critic = named(net.critic, "critic")
     actor = named(net.acting.actor, "acting.actor")
     if config.sharing == "none":
+        assert net.critic_trunk is not None  # built exactly when sharing == "none"
         critic += named(net.critic_trunk, "critic_trunk")
         actor += named(net.acting.trunk, "acting.trunk")
     else:
@@ -56,7 +57,7 @@ def dpg_actor_loss(critic_q: torch.Tensor) -> torch.Tensor:
     return -critic_q.mean()
 
 
-class DDPGLearner(LearnerBase):
+class DDPGLearner(LearnerBase[DDPGConfig, DDPGNetworks]):
     algorithm = "ddpg"
 
     def __init__(

@@ -11,12 +11,15 @@ networks only say which trunk each head reads.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from torch import nn
 
 from agents.common.layers import (
     ActionCritic,
     FeatureTrunk,
+    LearnerNetworks,
     Mlp,
     original_cnn_layers,
     output_init,
@@ -57,10 +60,16 @@ class DDPGActing(nn.Module):
     def forward(self, image: torch.Tensor | None, sensors: torch.Tensor) -> torch.Tensor:
         return self.action(self.trunk(image, sensors))
 
+    if TYPE_CHECKING:  # what calling the module (hooks included) returns
 
-class DDPGNetworks(nn.Module):
+        def __call__(self, image: torch.Tensor | None, sensors: torch.Tensor) -> torch.Tensor: ...
+
+
+class DDPGNetworks(LearnerNetworks):
     """Actor side (``acting``) plus the critic, which reads ``acting.trunk`` when the conv
     part is shared and its own ``critic_trunk`` when ``sharing == "none"``."""
+
+    acting: DDPGActing
 
     def __init__(self, config: DDPGConfig, spec: ObsSpec) -> None:
         super().__init__()

@@ -2,18 +2,18 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Sequence
 
 import torch
 
-from agents.common.acting import Decision, PolicyBase, check_epsilon, epsilon_greedy
+from agents.common.acting import PolicyBase, check_epsilon, epsilon_greedy
 from agents.common.spec import ObsSpec
+from agents.core import Decision, Observation
 from agents.dqn.config import FIXED_ACTIONS, DQNConfig
 from agents.dqn.networks import DQNActing
 
 
-class DQNPolicy(PolicyBase):
+class DQNPolicy(PolicyBase[DQNConfig, DQNActing]):
     def __init__(
         self, config: DQNConfig, spec: ObsSpec, device: str | torch.device | None = "cpu"
     ) -> None:
@@ -31,7 +31,7 @@ class DQNPolicy(PolicyBase):
             self.epsilon = check_epsilon(epsilon)
 
     @torch.inference_mode()
-    def act(self, obs: Mapping[str, Any], *, explore: bool, actor: int | None = None) -> Decision:
+    def act(self, obs: Observation, *, explore: bool, actor: int | None = None) -> Decision:
         """The greedy (or ε-greedy) skill, or the forced skill ``actor``."""
         self._check_actor(actor)
         image, sensors = self._obs(obs)

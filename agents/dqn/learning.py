@@ -24,7 +24,7 @@ from hddpg.errors import ConfigError
 def parameter_owners(net: DQNNetworks, config: DQNConfig) -> dict[str, Owner]:
     """One optimiser owns the whole Q-network (centred RMSProp as in the paper)."""
 
-    def rmsprop(params: list) -> torch.optim.Optimizer:
+    def rmsprop(params: list[torch.nn.Parameter]) -> torch.optim.Optimizer:
         return torch.optim.RMSprop(
             params,
             lr=config.lr,
@@ -37,7 +37,7 @@ def parameter_owners(net: DQNNetworks, config: DQNConfig) -> dict[str, Owner]:
     return {"q": Owner("q", q, config.lr, optimizer=rmsprop, l2=config.l2)}
 
 
-class DQNLearner(LearnerBase):
+class DQNLearner(LearnerBase[DQNConfig, DQNNetworks]):
     algorithm = "dqn"
 
     def __init__(

@@ -3,10 +3,18 @@ conv 64×3×3/1, flatten (64·4·4 = 1024) + sensors, FC 512, one Q-value per fi
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from torch import nn
 
-from agents.common.layers import FeatureTrunk, Mlp, original_cnn_layers, output_init
+from agents.common.layers import (
+    FeatureTrunk,
+    LearnerNetworks,
+    Mlp,
+    original_cnn_layers,
+    output_init,
+)
 from agents.common.spec import ObsSpec
 from agents.dqn.config import FIXED_ACTIONS, DQNConfig
 
@@ -29,9 +37,15 @@ class DQNActing(nn.Module):
         """Q(s, ·): (B, 4)."""
         return self.q(self.trunk(image, sensors))
 
+    if TYPE_CHECKING:  # what calling the module (hooks included) returns
 
-class DQNNetworks(nn.Module):
+        def __call__(self, image: torch.Tensor | None, sensors: torch.Tensor) -> torch.Tensor: ...
+
+
+class DQNNetworks(LearnerNetworks):
     """The learner's view: the Q-network is all there is to act with."""
+
+    acting: DQNActing
 
     def __init__(self, config: DQNConfig, spec: ObsSpec) -> None:
         super().__init__()

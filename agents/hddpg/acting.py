@@ -4,19 +4,19 @@ the actor picks the action, OU noise of that actor's intensity σ_g explores (§
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping
-from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import torch
 
-from agents.common.acting import ContinuousPolicy, Decision, epsilon_greedy
+from agents.common.acting import ContinuousPolicy, epsilon_greedy
 from agents.common.spec import ObsSpec
+from agents.core import Decision, Observation
 from agents.hddpg.config import HDDPGConfig
 from agents.hddpg.networks import HDDPGActing
 
 
-class HDDPGPolicy(ContinuousPolicy):
+class HDDPGPolicy(ContinuousPolicy[HDDPGConfig, HDDPGActing]):
     def __init__(
         self, config: HDDPGConfig, spec: ObsSpec, device: str | torch.device | None = "cpu"
     ) -> None:
@@ -29,13 +29,16 @@ class HDDPGPolicy(ContinuousPolicy):
         self.epsilon = epsilon
 
     @torch.inference_mode()
-    def meta_q(self, obs: Mapping[str, Any]) -> np.ndarray:
+    def meta_q(self, obs: Observation) -> npt.NDArray[np.float32]:
         """The meta critic's Q-values of the G actors in this state."""
         image, sensors = self._obs(obs)
-        return self.network.meta_q(self.network.shared_maps(image), sensors)[0].cpu().numpy()
+        q: npt.NDArray[np.float32] = (
+            self.network.meta_q(self.network.shared_maps(image), sensors)[0].cpu().numpy()
+        )
+        return q
 
     @torch.inference_mode()
-    def act(self, obs: Mapping[str, Any], *, explore: bool, actor: int | None = None) -> Decision:
+    def act(self, obs: Observation, *, explore: bool, actor: int | None = None) -> Decision:
         """Meta critic's ε-greedy (greedy when not exploring) actor, or the forced ``actor``."""
         self._check_actor(actor)
         net = self.network

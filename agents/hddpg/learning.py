@@ -81,7 +81,7 @@ def parameter_owners(net: HDDPGNetworks, config: HDDPGConfig) -> dict[str, Owner
     }
 
 
-class HDDPGLearner(LearnerBase):
+class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
     algorithm = "hddpg"
 
     def __init__(

@@ -24,9 +24,11 @@ from agents.common.layers import (
     ActionCritic,
     ConvStack,
     GroupedMlp,
+    LearnerNetworks,
     Mlp,
     MlpConv,
     SensorScale,
+    channels_last,
     flatten_maps,
     global_pool,
     he_init_,
@@ -49,6 +51,8 @@ class HDDPGActing(nn.Module):
         self.sensors = SensorScale(config.sensor_scale)
         self.image = spec.image
         init = output_init(spec.image)
+        self.shared_conv: ConvStack | None = None
+        self.basic_mlpconv: MlpConv | None = None
         if spec.image:
             self.shared_conv = ConvStack(
                 spec.frame_stack, original_cnn_layers(config.conv_channels)
@@ -56,22 +60,24 @@ class HDDPGActing(nn.Module):
             c3, size3 = self.shared_conv.out_channels, self.shared_conv.out_size
             self.mlpconv_reads = 2 if config.basic_mlpconv_input == "conv3" else 1
             in_ch = config.conv_channels[self.mlpconv_reads]
-            self.basic_mlpconv = MlpConv(
-                in_ch,
-                config.conv_channels[2],
-                config.basic_mlpconv_kernel,
-                1,
-                config.mlpconv_perceptrons,
-            ).to(memory_format=torch.channels_last)
+            self.basic_mlpconv = channels_last(
+                MlpConv(
+                    in_ch,
+                    config.conv_channels[2],
+                    config.basic_mlpconv_kernel,
+                    1,
+                    config.mlpconv_perceptrons,
+                )
+            )
             meta_in = c3 * size3 * size3 + spec.sensor_dim
             basic_in = config.conv_channels[2] + spec.sensor_dim
         else:
-            self.shared_conv = None
-            self.basic_mlpconv = None
             meta_in = basic_in = spec.sensor_dim
         self.meta_critic = Mlp(meta_in, config.meta_hidden, config.n_actors, init)
         if config.meta_init == "he":  # the meta level: shared convs and the meta FC layers
-            convs = list(self.shared_conv.layers) if self.shared_conv is not None else []
+            convs: list[nn.Conv2d] = []
+            if self.shared_conv is not None:  # plain convs all (original_cnn_layers)
+                convs = [m for m in self.shared_conv.layers if isinstance(m, nn.Conv2d)]
             he_init_([*convs, *self.meta_critic.layers[:-1]])
         self.actors = GroupedMlp(
             config.n_actors, basic_in, config.actor_hidden, config.action_dim, init
@@ -98,7 +104,7 @@ class HDDPGActing(nn.Module):
     def basic_features(self, maps: list[torch.Tensor], sensors: torch.Tensor) -> torch.Tensor:
         """The basic level's state features: pooled mlpconv maps + sensors (B, F)."""
         s = self.sensors(sensors)
-        if not maps:
+        if not maps or self.basic_mlpconv is None:  # image-free: sensors only
             return s
         pooled = global_pool(self.basic_mlpconv(maps[self.mlpconv_reads]), self.pooling)
         return torch.cat([pooled, s], dim=1)
@@ -110,8 +116,10 @@ class HDDPGActing(nn.Module):
         return torch.tanh(self.actors.forward_one(g, features))
 
 
-class HDDPGNetworks(nn.Module):
+class HDDPGNetworks(LearnerNetworks):
     """Acting part plus the basic critic Q_b(s, a) → (Q_b1 … Q_bG)."""
+
+    acting: HDDPGActing
 
     def __init__(self, config: HDDPGConfig, spec: ObsSpec) -> None:
         super().__init__()

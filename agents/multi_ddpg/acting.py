@@ -3,18 +3,17 @@
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping
-from typing import Any
 
 import torch
 
-from agents.common.acting import ContinuousPolicy, Decision
+from agents.common.acting import ContinuousPolicy
 from agents.common.spec import ObsSpec
+from agents.core import Decision, Observation
 from agents.multi_ddpg.config import MultiDDPGConfig
 from agents.multi_ddpg.networks import MultiDDPGActing
 
 
-class MultiDDPGPolicy(ContinuousPolicy):
+class MultiDDPGPolicy(ContinuousPolicy[MultiDDPGConfig, MultiDDPGActing]):
     def __init__(
         self, config: MultiDDPGConfig, spec: ObsSpec, device: str | torch.device | None = "cpu"
     ) -> None:
@@ -30,7 +29,7 @@ class MultiDDPGPolicy(ContinuousPolicy):
         super().begin_episode()
 
     @torch.inference_mode()
-    def act(self, obs: Mapping[str, Any], *, explore: bool, actor: int | None = None) -> Decision:
+    def act(self, obs: Observation, *, explore: bool, actor: int | None = None) -> Decision:
         """The episode's actor (or the forced ``actor``) acts."""
         self._check_actor(actor)
         g = self.current if actor is None else actor

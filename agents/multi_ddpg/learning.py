@@ -51,7 +51,7 @@ def parameter_owners(net: MultiDDPGNetworks, config: MultiDDPGConfig) -> dict[st
     }
 
 
-class MultiDDPGLearner(LearnerBase):
+class MultiDDPGLearner(LearnerBase[MultiDDPGConfig, MultiDDPGNetworks]):
     algorithm = "multi_ddpg"
 
     def __init__(

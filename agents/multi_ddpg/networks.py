@@ -4,6 +4,8 @@ outputs, and G actors FC 300-200 evaluated as one grouped computation."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from torch import nn
 
@@ -11,6 +13,7 @@ from agents.common.layers import (
     ActionCritic,
     FeatureTrunk,
     GroupedMlp,
+    LearnerNetworks,
     multi_ddpg_layers,
     output_init,
 )
@@ -52,13 +55,21 @@ class MultiDDPGActing(nn.Module):
     def forward(self, g: int, image: torch.Tensor | None, sensors: torch.Tensor) -> torch.Tensor:
         return self.action(g, self.trunk(image, sensors))
 
+    if TYPE_CHECKING:  # what calling the module (hooks included) returns
 
-class MultiDDPGNetworks(nn.Module):
+        def __call__(
+            self, g: int, image: torch.Tensor | None, sensors: torch.Tensor
+        ) -> torch.Tensor: ...
+
+
+class MultiDDPGNetworks(LearnerNetworks):
     """Acting part plus the critic Q(s, a) → (Q_1 … Q_G).
 
     The action enters the critic's second layer (Lillicrap et al.; §4 does not say, and
     §5.5's basic critic — "adapted from multi-DDPG" — takes it there).
     """
+
+    acting: MultiDDPGActing
 
     def __init__(self, config: MultiDDPGConfig, spec: ObsSpec) -> None:
         super().__init__()

@@ -5,18 +5,28 @@ rate, mean reward ± std, mean steps), and the learning-curve picture."""
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
+import pybullet as p
 import pytest
+from service_testing import SMOKE, Inbox, ServiceThread, make_context
 
 from agents.common.acting import Decision
+from agents.common.weights import export_weights
+from agents.registry import algorithm
+from hddpg.config import load_toml
 from protocol.codec import encode
+from protocol.messages import EvalResult, LearnerStatus, Metrics, Weights
+from protocol.streams import declare_publisher
 from scenarios.tasks import SKILL_ACTIONS
+from services.config import experiment_from_mapping
 from services.evaluator.plots import plot_learning_curves, read_eval_log
-from services.evaluator.service import next_target
+from services.evaluator.service import EvaluatorService, next_target
 from services.evaluator.testing import (
     Episode,
     Evaluated,
+    StoppedError,
     basic_result,
     basic_test,
     compound_result,
@@ -68,7 +78,12 @@ def test_basic_test_scores_each_actor_on_its_own_task(env):
     assert result.kind == "basic" and result.episodes == 10
     # each skill's ideal action earns its task on every step but the first few
     assert all(p > 0.6 for p in result.actor_reward_per_action)
-    assert result.details["forward.reward_per_action"] == result.actor_reward_per_action[0]
+    # p_g is the task reward summed over the actor's episodes per action taken (§3.6)
+    for g, name in enumerate(("forward", "backward")):
+        want = sum(e.task_reward for e in per_actor[g]) / sum(e.steps for e in per_actor[g])
+        assert result.actor_reward_per_action[g] == pytest.approx(want)
+        assert result.details[f"{name}.reward_per_action"] == pytest.approx(want)
+        assert result.details[f"{name}.steps_mean"] == np.mean([e.steps for e in per_actor[g]])
     assert (result.weights_version, result.update_count, result.global_episode) == (7, 300, 40)
     result.check()
 
@@ -89,6 +104,115 @@ def test_compound_test_counts_successes_rewards_and_steps(env):
         compound_test(env, IdealSkills(), episode_seeds(0, 40, 10)), EVALUATED
     )
     assert standing.success_rate < 1.0
+
+
+PLAN_ACTIONS = {"crash": (-5.0, -5.0), "stuck": (1.18, 1.18), "time_limit": (0.0, 0.0)}
+
+
+class EventPlan:
+    """Ends episode i the way ``plan[i]`` says: "crash" (full reverse into whatever is
+    behind), "stuck" (wheels commanded while the body is held fast, as
+    tests/sim/test_terminations.py holds it), "time_limit" (standing still)."""
+
+    def __init__(self, env, plan) -> None:
+        self.env, self.plan, self.episode, self.hold = env, plan, -1, None
+        self.steps = 0
+
+    def begin_episode(self) -> None:
+        self.release()
+        self.episode += 1
+
+    def release(self) -> None:
+        if self.hold is not None:
+            p.removeConstraint(self.hold, physicsClientId=self.env.unwrapped.physics_client)
+            self.hold = None
+
+    def act(self, obs, *, explore, actor=None):
+        self.steps += 1
+        mode = self.plan[self.episode]
+        if mode == "stuck" and self.hold is None:
+            u = self.env.unwrapped
+            c, body = u.physics_client, u.robot_body
+            pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=c)
+            self.hold = p.createConstraint(
+                body, -1, -1, -1, p.JOINT_FIXED, (0, 0, 0), (0, 0, 0), pos,
+                childFrameOrientation=orn, physicsClientId=c,
+            )  # fmt: skip
+        return Decision(np.asarray(PLAN_ACTIONS[mode], np.float32), 0)
+
+
+def test_compound_test_reports_crash_timeout_and_stuck_rates(env):
+    plan = ["crash"] * 3 + ["stuck"] * 2 + ["time_limit"] * 5
+    policy = EventPlan(env, plan)
+    try:
+        episodes = compound_test(env, policy, episode_seeds(0, 40, 10))
+    finally:
+        policy.release()
+    assert [e.event for e in episodes] == plan
+    result = compound_result(episodes, EVALUATED)
+    assert result.details == {"crash_rate": 0.3, "timeout_rate": 0.5, "stuck_rate": 0.2}
+    assert result.success_rate == 0.0
+    assert [e.steps for e in episodes[3:]] == [6, 6] + [30] * 5  # stuck_steps, max_steps
+    assert all(e.reward <= -1 for e in episodes[:3])  # a crash is punished (§5.3.1)
+    assert all(-1 < e.reward < 0 for e in episodes[3:])  # stuck and time limit are not
+    scripted = compound_result(
+        compound_test(env, Scripted(env), episode_seeds(0, 40, 10)), EVALUATED
+    )
+    assert scripted.details == {"crash_rate": 0.0, "timeout_rate": 0.0, "stuck_rate": 0.0}
+
+
+def test_a_test_stopped_midway_is_abandoned_and_the_env_is_usable_after(env):
+    seeds = episode_seeds(0, 40, 10)
+    policy = EventPlan(env, ["time_limit"] * 10)
+    with pytest.raises(StoppedError):
+        compound_test(env, policy, seeds, stop=lambda: policy.steps >= 45)
+    assert (policy.episode, policy.steps) == (1, 45)  # stopped in its second episode
+    with pytest.raises(StoppedError):
+        basic_test(env, IdealSkills(), [0, 1], seeds, stop=lambda: True)
+    # the next test starts from a fresh reset: the same as a test never interrupted
+    again = compound_test(env, IdealSkills(), seeds[:2])
+    assert again == compound_test(env, IdealSkills(), seeds[:2])
+
+
+def test_the_evaluator_service_stopped_mid_test_publishes_and_logs_nothing(
+    run_keys, tmp_path, zenoh_router, zenoh_session, wait_until
+):
+    """SIGTERM during a test: the service stops within seconds, and the half-done test
+    leaves no result anywhere (eval.jsonl, eval/<instance>, its count), so a restarted
+    evaluator runs that test again (its target is still the tested episode)."""
+    data = load_toml(SMOKE)
+    data["evaluator"].update(episodes=5000, metrics_period_s=0.2, at_start=True)  # hours
+    exp = experiment_from_mapping(data)
+    ctx = make_context(exp, "evaluator", "0", keys=run_keys, root=tmp_path, router=zenoh_router)
+    svc = ServiceThread(lambda stop: EvaluatorService(ctx, stop))
+    try:
+        keys, session = run_keys, zenoh_session
+        results, metrics = (
+            Inbox(session, keys.eval("0")),
+            Inbox(session, keys.metrics("evaluator", "0")),
+        )
+        policy = algorithm(exp.agent.algorithm).policy_cls(exp.agent.config, exp.spec.obs_spec)
+        weights = encode(Weights(1, 0, export_weights(policy.network), time.time()))
+        status = encode(LearnerStatus(0, 0, 0, 0, False, 1, episodes=0))
+        weights_pub = declare_publisher(session, "weights", keys.weights)
+        status_pub = declare_publisher(session, "status", keys.status)
+
+        def testing():
+            weights_pub.put(weights)
+            status_pub.put(status)
+            m = metrics.get(where=lambda m: isinstance(m, Metrics))
+            return m.gauges.get("testing") == 1.0 and m.gauges.get("weights_version") == 1
+
+        wait_until(testing, timeout_s=60, what="the evaluator in the middle of a test")
+    finally:
+        t = time.monotonic()
+        svc.stop(timeout_s=30)
+    assert time.monotonic() - t < 30
+    service = svc.service
+    assert service.evaluations == 0 and service.target == 0 and not service.unsent
+    assert not ctx.folder.eval_log.exists() or ctx.folder.eval_log.read_bytes() == b""
+    assert not [r for r in results.drain() if isinstance(r, EvalResult)]
+    assert next_target(read_eval_log(ctx.folder.eval_log), 40, at_start=True) == 0
 
 
 def test_tests_are_reproducible_from_the_run_seed_and_the_global_episode(env):
