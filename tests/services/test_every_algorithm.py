@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from agents.common.weights import export_weights
 from agents.registry import algorithm
 from hddpg.config import load_toml
 from protocol.codec import decode, encode
@@ -25,6 +26,7 @@ from services.evaluator.testing import (
 )
 from services.learner.core import LearnerCore
 from services.sim import make_env
+from services.sim.env import EVENTS
 from services.sim.units import thesis_to_env
 
 SMALL = {
@@ -74,6 +76,9 @@ def test_experience_from_a_real_simulator_trains_and_tests_the_algorithm(config)
     assert updates > 10 and all(np.isfinite(v) for v in losses.values())
     version, count, arrays = core.next_weights()
     policy.load_weights(arrays)
+    loaded = export_weights(policy.network)  # the test below drives the learner's weights
+    assert loaded.keys() == arrays.keys()
+    assert all(np.array_equal(loaded[k], arrays[k]) for k in arrays)
     sigma, epsilon = core.exploration()
     policy.set_exploration(sigma=sigma or None, epsilon=epsilon)
     seeds = episode_seeds(0, 0, 2)
@@ -85,6 +90,15 @@ def test_experience_from_a_real_simulator_trains_and_tests_the_algorithm(config)
         assert len(result.actor_reward_per_action) == exp.n_actors
         core.learner.set_test_performance(result.actor_reward_per_action)
     if exp.test_compound:
-        result = compound_result(compound_test(env, policy, seeds), done)
-        assert result.episodes == 2 and 0.0 <= result.success_rate <= 1.0
+        episodes = compound_test(env, policy, seeds)
+        result = compound_result(episodes, done)
+        # every test episode is one the env ended (an event), within its 12 steps
+        assert len(episodes) == result.episodes == 2
+        assert all(e.event in EVENTS for e in episodes), [e.event for e in episodes]
+        assert all(e.steps == 12 for e in episodes if e.event == "time_limit")
+        assert all(1 <= e.steps <= 12 for e in episodes)
+        assert result.success_rate == sum(e.success for e in episodes) / 2
+        assert result.steps_mean == sum(e.steps for e in episodes) / 2
+        assert result.reward_mean == pytest.approx(sum(e.reward for e in episodes) / 2)
+        result.check()
     env.close()
