@@ -59,7 +59,16 @@ def test_simulator_acts_on_weights_within_credit_and_refuses_bad_weights(  # noq
         assert sum(map(len, got)) == 20  # exactly its credit
         assert [b.seq for b in got] == list(range(len(got)))
         assert all((b.weights_version == 1).all() for b in got)
-        sim_metrics(metrics, env_steps=20.0)  # and then it waits
+        # and then it waits: its next reports, made from inside its wait for credit,
+        # all still say 20 steps and 20 sent, and no batch comes
+        waiting = [sim_metrics(metrics, env_steps=20.0)]
+        while len(waiting) < 4:
+            waiting.append(metrics.get(timeout_s=30.0, where=lambda m: isinstance(m, Metrics)))
+        assert [(m.counters["env_steps"], m.counters["transitions_sent"]) for m in waiting] == [
+            (20, 20)
+        ] * 4
+        assert all(m.gauges["pending_transitions"] == 0 for m in waiting[1:])
+        assert not [b for b in experience.drain() if isinstance(b, ExperienceBatch)]
 
         # a new version is swapped in between steps; the next credit acts on it
         weights.put(Weights(2, 10, {k: a * 0.5 for k, a in arrays.items()}))
