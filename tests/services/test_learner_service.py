@@ -28,7 +28,7 @@ class FakeSim:
         self.rec.begin_episode({"sensors": self.rng.random(6)})
         self.sent = 0
 
-    def batch(self, n=8, *, actors=4, rewards=4):
+    def batch(self, n=8, *, actors=4, rewards=4, weights_version=0):
         for _ in range(n):
             end = self.rec.step == 9
             self.rec.record(
@@ -39,6 +39,7 @@ class FakeSim:
                 meta_reward=-0.01,
                 terminated=False,
                 truncated=end,
+                weights_version=weights_version,
             )
             if end:
                 self.rec.begin_episode({"sensors": self.rng.random(6)})
@@ -95,6 +96,9 @@ def test_learner_learns_at_u_within_credit_and_counts_what_it_refuses(
     assert versions == sorted(versions) and len(set(versions)) == len(versions)
     assert versions[-1] >= 1 + 200 // 5  # every K = 5 updates
 
+    # a report covering no new transitions, so the next one's lag is of the batch below
+    metrics.get(where=lambda x: isinstance(x, Metrics) and "updates_per_s" in x.gauges
+                and x.gauges.get("policy_lag_versions_mean") is None)  # fmt: skip
     # refused: garbage, a wrong reward width, a sim id that is not the key's, a gap
     sim.pub.put(b"\x93not msgpack")
     sim.send(sim.batch(8, actors=3, rewards=3))
@@ -103,7 +107,8 @@ def test_learner_learns_at_u_within_credit_and_counts_what_it_refuses(
     wait_until(lambda: has_subscribers(other.pub), what="learner subscribed")
     other.pub.put(encode(other.batch(8)))
     sim.rec.next_seq += 2  # two batches "lost"
-    sim.send(sim.batch(8))
+    acted_on = core.weights_version - 3  # acted on weights 3 versions old
+    sim.send(sim.batch(8, weights_version=acted_on))
     m = metrics.get(
         where=lambda x: (
             isinstance(x, Metrics)
@@ -118,7 +123,10 @@ def test_learner_learns_at_u_within_credit_and_counts_what_it_refuses(
         "rejected_experience.ExperienceBatch.sim": 1,  # not the key's simulator
     }
     assert m.gauges["achieved_u"] == pytest.approx(1.0, rel=0.10)
-    assert m.gauges["policy_lag_versions_mean"] is not None
+    # policy lag: the learner's version when the batch came, less the one that acted
+    assert m.gauges["policy_lag_versions_mean"] == m.gauges["policy_lag_versions_max"] == 3
+    lag_updates = core.learner.update_count - core._update_of_version[acted_on]
+    assert 0 < m.gauges["policy_lag_updates_max"] <= lag_updates
 
     # a basic test result sets σ_g by eq 5.3 for the simulators
     eval_pub = declare_publisher(session, "eval", keys.eval("t"))
