@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from agents.common.weights import WeightsError, export_weights
+from agents.common.weights import network_shapes, weights_misfit
 from protocol.errors import ProtocolError
 from protocol.messages import Weights
 from protocol.streams import get_latest
@@ -45,7 +45,7 @@ class Latest:
 
 def weights_shapes(policy: Any) -> dict[str, tuple[int, ...]]:
     """The name and shape of every acting weights array ``policy`` loads."""
-    return {k: tuple(a.shape) for k, a in export_weights(policy.network).items()}
+    return network_shapes(policy.network)
 
 
 class WeightsInbox:
@@ -53,10 +53,12 @@ class WeightsInbox:
     refuses and counts the rest by reason (one log line each, throttled).
 
     Shared by the simulator and the evaluator. Everything is judged on Zenoh's thread
-    as the message arrives — bad checksum or encoding (the decoder), arrays that do not
-    fit ``shapes`` (``arrays``), a version below the newest accepted (``stale``) — so
-    every refused message is counted once, and a refused message never moves the
-    newest known version (a corrupt one cannot make the next genuine ones look stale).
+    as the message arrives — bad checksum, encoding or values (the decoder), arrays that
+    do not fit ``shapes`` (``arrays``, by ``agents.common.weights.weights_misfit``), a
+    version below the newest accepted (``stale``) — so every refused message is counted
+    once, a refused message never moves the newest known version (a corrupt one cannot
+    make the next genuine ones look stale), and ``load_into`` loads what was accepted
+    without judging it again.
     """
 
     def __init__(
@@ -77,7 +79,8 @@ class WeightsInbox:
             self.offer(msg)
 
     def offer(self, msg: Weights) -> None:
-        misfit = self._misfit(msg)
+        """Accept or refuse a decoded (so checked: float32, finite) Weights message."""
+        misfit = weights_misfit(self.shapes, msg.arrays)
         if misfit:
             self.rejects.count("arrays", f"version {msg.version}: {misfit}")
             return
@@ -92,17 +95,6 @@ class WeightsInbox:
         if stale:  # (equal: the same version again, e.g. a latest reply)
             self.rejects.count("stale", f"version {msg.version} < newest {known}")
 
-    def _misfit(self, msg: Weights) -> str:
-        """What does not fit the policy ('' if all does)."""
-        if set(msg.arrays) != set(self.shapes):
-            missing = sorted(set(self.shapes) - set(msg.arrays))[:3]
-            extra = sorted(set(msg.arrays) - set(self.shapes))[:3]
-            return f"names: missing {missing}, unexpected {extra}"
-        for name, shape in self.shapes.items():
-            if tuple(msg.arrays[name].shape) != shape:
-                return f"{name}: shape {tuple(msg.arrays[name].shape)}, expected {shape}"
-        return ""
-
     def fetch(self, session: zenoh.Session, key: str, timeout_s: float) -> None:
         """``get`` the latest weights (a reply that does not decode is refused)."""
         try:
@@ -114,17 +106,14 @@ class WeightsInbox:
             self.offer(msg)
 
     def load_into(self, policy: Any) -> Weights | None:
-        """Load the newest pending weights into ``policy``; None if none (or refused)."""
+        """Load the newest pending weights into ``policy`` (a policy of ``shapes``: what
+        ``offer`` accepted fits it); None if there are none."""
         msg = self.latest.take()
         if msg is None or msg.version <= self.version:
             return None
         # decoded arrays are read-only views of the message; torch wants writable ones
         arrays = {k: a if a.flags.writeable else np.array(a) for k, a in msg.arrays.items()}
-        try:
-            policy.load_weights(arrays)
-        except WeightsError as e:  # (what _misfit cannot see; the policy is untouched)
-            self.rejects.count("arrays", e)
-            return None
+        policy.load_weights(arrays, checked=True)
         self.version, self.update_count = int(msg.version), int(msg.update_count)
         self.checksum = int(msg.checksum)
         return msg

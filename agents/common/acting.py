@@ -77,9 +77,10 @@ class PolicyBase(Generic[C, N]):
             p.requires_grad_(False)
         self.rng = np.random.default_rng(config.seed)
 
-    def load_weights(self, arrays: Mapping[str, np.ndarray]) -> None:
-        """Replace the acting weights; ``WeightsError`` (weights untouched) on any mismatch."""
-        load_weights(self.network, arrays)
+    def load_weights(self, arrays: Mapping[str, np.ndarray], *, checked: bool = False) -> None:
+        """Replace the acting weights; ``WeightsError`` (weights untouched) on any mismatch.
+        ``checked``: the caller has held them to the network already (``load_weights``)."""
+        load_weights(self.network, arrays, checked=checked)
 
     def seed(self, seed: int) -> None:
         """Reseed exploration (OU noise, ε-greedy)."""

@@ -9,7 +9,7 @@ only a true terminal cuts the bootstrap; a truncated transition bootstraps γ·Q
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -36,6 +36,11 @@ class Batch:
     next_sensors: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
+    checked: bool = field(default=False, repr=False, compare=False)
+    """Whether its maker vouches for every shape and dtype, so that ``check`` need not
+    run: replay's minibatches are made of its own arrays, whose widths the learner's
+    entry check held every stored batch to and ``services.config.check_fits`` held the
+    learner to."""
 
     def __len__(self) -> int:
         return int(self.sensors.shape[0])

@@ -198,7 +198,8 @@ class LearnerBase(Generic[C, N]):
         return rates
 
     def _tensors(self, batch: Batch, n_rewards: int | None, action_dim: int) -> TensorBatch:
-        batch.check(self.spec, action_dim=action_dim, n_rewards=n_rewards)
+        if not batch.checked:  # (replay's minibatches are: ``Batch.checked``)
+            batch.check(self.spec, action_dim=action_dim, n_rewards=n_rewards)
         return batch.to_tensors(self.device)
 
     def _soft_update(self, phi: float) -> None:

@@ -88,7 +88,8 @@ class LearnerCore:
 
     # -- experience --------------------------------------------------------------------
     def ingest(self, batch: ExperienceBatch) -> Added:
-        """Insert one decoded batch (``ProtocolError`` if it does not fit the experiment)."""
+        """Insert one batch that passed the entry check (the codec's and
+        ``replay.check``), or that this process made itself (``services.inprocess``)."""
         added = self.replay.add(batch)
         self.transitions_inserted += added.transitions
         self.episodes += added.episodes

@@ -21,6 +21,11 @@ index with O(1) insert and removal makes a balanced draw cost O(M), not O(capaci
 Lost and duplicate messages are counted per ``(sim, incarnation)`` by sequence number;
 a duplicate is dropped whole, a transition whose frames are not held (sent in a lost
 message, or evicted) is dropped and counted.
+
+A batch is checked once, where it enters the learner process: the codec holds it to the
+protocol, and ``check`` to this replay's widths (the learner service runs both on
+Zenoh's thread). ``add`` trusts what it is given, and the learner trusts the minibatches
+``sample`` makes (``Batch.checked``): their arrays are replay's own, of those widths.
 """
 
 from __future__ import annotations
@@ -179,7 +184,10 @@ class Replay:
 
     # -- inserting ---------------------------------------------------------------------
     def check(self, batch: ExperienceBatch) -> None:
-        """Raise ``ProtocolError`` unless the batch's widths are this experiment's."""
+        """Raise ``ProtocolError`` unless a decoded batch's widths are this experiment's
+        (frame stack and size, sensors, reward vector, actor ids): the part of the entry
+        check that knows the experiment. Reads only what is fixed at construction, so it
+        may run on any thread."""
         p = "ExperienceBatch"
         n = len(batch)
         if batch.frame_stack != self.k and (n or len(batch.frame_ids)):
@@ -204,10 +212,9 @@ class Replay:
             )
 
     def add(self, batch: ExperienceBatch) -> Added:
-        """Store a decoded batch's frames and transitions.
-
-        A batch that does not fit (``check``) raises ``ProtocolError`` after its sequence
-        number is noted: it arrived, so it is refused, not counted as lost.
+        """Store the frames and transitions of a batch that passed the entry check
+        (the codec's and ``check``); it is not looked at again. A batch refused there
+        never reaches replay, so its sequence number is a gap like a lost one's.
         """
         source = (batch.sim, int(batch.incarnation))
         st = self.stats
@@ -221,7 +228,6 @@ class Replay:
         self.next_seq.move_to_end(source)
         while len(self.next_seq) > MAX_SOURCES:
             self.next_seq.popitem(last=False)
-        self.check(batch)
         st.messages += 1
         n = len(batch)
         keep = np.ones(n, dtype=bool)
@@ -315,7 +321,7 @@ class Replay:
             image, next_image = self.frames.gather(stack), self.frames.gather(next_stack)
         else:
             image = next_image = None
-        return Batch(
+        return Batch(  # replay's own arrays, of the widths ``check`` held every batch to
             image=image,
             sensors=self.sensors[idx],
             action=self.action[idx],
@@ -326,6 +332,7 @@ class Replay:
             next_sensors=self.next_sensors[idx],
             terminated=self.terminated[idx],
             truncated=self.truncated[idx],
+            checked=True,
         )
 
     def _draw(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:

@@ -59,7 +59,6 @@ from services.runtime import (
     decode_or_count,
     derive_seed,
     open_service_session,
-    reject_reason,
 )
 
 log = logging.getLogger("learner")
@@ -174,16 +173,17 @@ class LearnerService:
 
     # -- Zenoh callbacks (decode and hand over only) ----------------------------------
     def _on_experience(self, sample: zenoh.Sample) -> None:
+        """The one check of a batch: the codec's (the protocol), then its key's simulator
+        and the experiment's widths (``Replay.check``); replay and learner trust it."""
         key_sim = str(sample.key_expr).rsplit("/", 1)[-1]
+        limits, replay = self.ctx.experiment.limits, self.core.replay
 
-        def from_its_key(msg: ExperienceBatch) -> None:
+        def fits(msg: ExperienceBatch) -> None:
             if msg.sim != key_sim:
                 raise ProtocolError("ExperienceBatch.sim", f"the key's sim {key_sim!r}", msg.sim)
+            replay.check(msg)
 
-        limits = self.ctx.experiment.limits
-        msg = decode_or_count(
-            sample, ExperienceBatch, limits, self.rejected_experience, from_its_key
-        )
+        msg = decode_or_count(sample, ExperienceBatch, limits, self.rejected_experience, fits)
         if msg is None:
             return
         try:
@@ -279,10 +279,7 @@ class LearnerService:
             return
         batch: ExperienceBatch | None = first
         while batch is not None:
-            try:
-                self.core.ingest(batch)
-            except ProtocolError as e:
-                self.rejected_experience.count(reject_reason(e), e)
+            self.core.ingest(batch)  # checked on arrival (``_on_experience``)
             try:
                 batch = self.experience.get_nowait()
             except queue.Empty:

@@ -99,20 +99,21 @@ def test_learner_learns_at_u_within_credit_and_counts_what_it_refuses(
     # a report covering no new transitions, so the next one's lag is of the batch below
     metrics.get(where=lambda x: isinstance(x, Metrics) and "updates_per_s" in x.gauges
                 and x.gauges.get("policy_lag_versions_mean") is None)  # fmt: skip
-    # refused: garbage, a wrong reward width, a sim id that is not the key's, a gap
+    # refused: garbage, a wrong reward width, a sim id that is not the key's; then a gap
+    # (the refused batch never reached replay: its number is part of the gap)
     sim.pub.put(b"\x93not msgpack")
     sim.send(sim.batch(8, actors=3, rewards=3))
     other = FakeSim(session, keys, name="other")
     other.rec.sim = "impostor"
     wait_until(lambda: has_subscribers(other.pub), what="learner subscribed")
     other.pub.put(encode(other.batch(8)))
-    sim.rec.next_seq += 2  # two batches "lost"
+    sim.rec.next_seq += 2  # two batches "lost", after the refused one
     acted_on = core.weights_version - 3  # acted on weights 3 versions old
     sim.send(sim.batch(8, weights_version=acted_on))
     m = metrics.get(
         where=lambda x: (
             isinstance(x, Metrics)
-            and x.counters.get("lost_messages") == 2
+            and x.counters.get("lost_messages") == 3
             and x.counters.get("rejected_experience", 0) >= 3
         )
     )

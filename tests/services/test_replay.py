@@ -217,8 +217,8 @@ def test_a_batch_of_another_shape_is_refused_by_field():
                terminated=False, truncated=False)  # fmt: skip
     msg = rec.take()
     with pytest.raises(ProtocolError, match=r"ExperienceBatch\.rewards"):
-        replay.add(msg)
-    assert len(replay) == 0 and replay.stats.messages == 0
+        replay.check(msg)  # (the learner's entry check; add trusts what passed it)
+    other.check(msg)
     other.add(msg)
     assert len(other) == 1
 
