@@ -20,6 +20,8 @@ ENTRY_POINTS: dict[str, str] = {
     "ApproachTarget": "services.sim.scenarios:ApproachTargetEnv",
     "DoorwayEscape": "services.sim.scenarios:DoorwayEscapeEnv",
 }
+
+
 def register_envs() -> None:
     """Register the six ids with Gymnasium (idempotent). The envs end their own episodes
     (``max_steps``), so no TimeLimit wrapper is added."""
