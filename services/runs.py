@@ -6,8 +6,9 @@ runs/<run>/
   run.json             run id, Zenoh endpoint, start times and command lines of `hddpg up`
   logs/<service>-<instance>.log
   eval.jsonl           one EvalResult (its JSON wire form) per line
-  checkpoints/         learner checkpoints: ckpt-<update count>.pt (+ .replay.npz)
-  checkpoints/published.json   the highest weights/control versions ever published
+  checkpoints/         learner checkpoints: ckpt-<n>.pt (+ .replay.npz), each completed by
+                       its ckpt-<n>.manifest.json (sizes and SHA-256, written last)
+  checkpoints/reserved.json    the weights/control versions reserved before use
   plots/learning_curves.png
 ```
 """

@@ -488,7 +488,9 @@ class Up:
             code = self.watch(taps)
         finally:
             stop_children(self.children, args.grace_s)
-            for tap in taps:
+            for tap in taps:  # the learner's final metrics: the episodes done
+                while (item := tap.get(0.0)) is not None:
+                    self.state.take(item)
                 tap.close()
             session.close()
         for child in self.children:
