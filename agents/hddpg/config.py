@@ -36,6 +36,13 @@ class HDDPGConfig:
     - ``epsilon_anneal_steps = 20 000`` (our schedule; the thesis gives only 1 → 0.1):
       40 % of a 5 000-episode run's ~50 000 steps, where 100 000 assumed 50-step
       episodes and left ε at ~0.55 when the run ended.
+    - ``noise_units = "normalized"`` (the thesis gives σ without units; the project first
+      read it in thesis units): σ_init 0.12 of the tanh's [−1, 1] range, ≈ 1.1 thesis
+      units of stationary spread instead of ≈ 0.2. With the §5.8 skill bands an actor
+      whose output wandered out of its band is found again only by exploration; in thesis
+      units one actor of four was lost on seeds 0 and 1 through ``hddpg up`` (seed 1
+      then stayed at 22 % held out), in normalised units all four were found by episode
+      200–300 on every seed tried.
     """
 
     n_actors: int = 4
@@ -71,7 +78,7 @@ class HDDPGConfig:
     ou_theta: float = 0.15
     ou_mu: float = 0.0
     ou_dt: float = 1.0
-    noise_units: Literal["thesis", "normalized"] = "thesis"
+    noise_units: Literal["thesis", "normalized"] = "normalized"
     epsilon_start: float = 1.0
     epsilon_end: float = 0.1
     epsilon_anneal_steps: int = 20_000

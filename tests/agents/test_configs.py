@@ -127,6 +127,7 @@ def test_hddpg_departs_from_table_5_1_only_where_the_camera_ab_showed_it_must():
     c = HDDPGConfig()
     assert (c.l2_style, c.pixel_offset, c.epsilon_anneal_steps) == ("decoupled", 0.5, 20_000)
     assert c.meta_lr == 0.001  # Table 5-1: 0.0025
+    assert c.noise_units == "normalized"  # σ 0.12 of the tanh range, not of thesis units
     assert (c.meta_loss, c.shared_conv_lr) == ("mse", None)  # tried, not adopted
     literal = load_experiment(
         "configs/hddpg_approach_object_table51.toml", resolve_env=False
@@ -137,3 +138,4 @@ def test_hddpg_departs_from_table_5_1_only_where_the_camera_ab_showed_it_must():
         100_000,
     )
     assert (literal.meta_lr, literal.meta_l2, literal.basic_l2) == (0.0025, 0.01, 0.01)
+    assert literal.noise_units == "thesis"
