@@ -43,7 +43,7 @@ from protocol.session import (
     session_config_from_args,
 )
 from protocol.streams import STREAMS
-from protocol.tap import Tap, TapItem
+from protocol.tap import Tap, TapItem, check_count_and_duration
 
 
 @dataclass
@@ -244,6 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--run", required=True, help="run id to check")
     parser.add_argument("--duration", type=float, default=10.0, help="seconds to listen (10)")
     parser.add_argument(
+        "--count", type=int, default=None, help="stop sooner, after N messages (not tokens)"
+    )
+    parser.add_argument(
         "--expect",
         action="append",
         default=[],
@@ -257,6 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    check_count_and_duration(args.count, None)
     keys = Keys(args.run)
     checker = Checker(keys, max_errors=args.max_errors)
     session = open_session(or_local_router(session_config_from_args(args)))
@@ -265,10 +269,12 @@ def main(argv: list[str] | None = None) -> int:
         with Tap(session, keys.everything, alive_expr=keys.all_alive) as tap:
             checker.check_latest(session, timeout_s=min(2.0, args.duration))
             deadline = time.monotonic() + args.duration
-            while (left := deadline - time.monotonic()) > 0:
+            seen = 0
+            while (left := deadline - time.monotonic()) > 0 and seen != args.count:
                 item = tap.get(min(left, 0.5))
                 if item is not None:
                     checker.feed(item)
+                    seen += not item.liveliness
             while (item := tap.get(0)) is not None:
                 checker.feed(item)
             dropped = tap.dropped

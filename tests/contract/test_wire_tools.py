@@ -116,7 +116,7 @@ def test_checker_flags_frames_that_were_never_sent_but_not_frames_sent_before_it
 
 def publish_when_heard(session, run_keys, stream, key, messages):
     pub = declare_publisher(session, stream, key)
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 60
     while not has_subscribers(pub) and time.monotonic() < deadline:
         time.sleep(0.005)
     for m in messages:
@@ -139,8 +139,9 @@ def test_protocol_check_passes_a_conforming_system(
         args=(session, run_keys, "experience", run_keys.experience("sim-0"), batches(5)),
     )
     t.start()
-    code = check.main(tool_args(run_keys, zenoh_router, "--duration", "3", "--expect", "experience",
-                                "--expect", "weights_latest"))  # fmt: skip
+    # it listens until it has the 5 batches (however slow the machine), at most 120 s
+    args = ["--count", "5", "--duration", "120", "--expect", "experience"]
+    code = check.main(tool_args(run_keys, zenoh_router, *args, "--expect", "weights_latest"))
     t.join()
     out = capsys.readouterr().out
     assert code == 0, out
@@ -157,7 +158,7 @@ def test_protocol_check_fails_a_broken_system(
         args=(session, run_keys, "experience", run_keys.experience("sim-0"), batches(4)[::2]),
     )
     t.start()
-    code = check.main(tool_args(run_keys, zenoh_router, "--duration", "3"))
+    code = check.main(tool_args(run_keys, zenoh_router, "--count", "2", "--duration", "120"))
     t.join()
     out = capsys.readouterr().out
     assert code == 1
