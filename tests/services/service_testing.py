@@ -9,13 +9,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import zenoh
 
 from protocol.keys import Keys
+from protocol.recorder import ExperienceRecorder
 from protocol.session import loopback_client_config
 from protocol.streams import decode_sample
 from services.config import Experiment
+from services.learner.core import LearnerCore
 from services.runs import RunFolder
 from services.runtime import ServiceContext, StopSignal
 
@@ -92,3 +95,19 @@ class Inbox:
                 out.append(self.items.get_nowait())
             except queue.Empty:
                 return out
+
+
+def fill(core: LearnerCore, transitions: int, seed: int) -> None:
+    """Feed ``core`` random image-free transitions (10-step episodes, 4 actors) in
+    batches of 8, the way a simulator's batches arrive."""
+    rec = ExperienceRecorder(f"s{seed}", frame_stack=0)
+    rng = np.random.default_rng(seed)
+    rec.begin_episode({"sensors": rng.random(6)})
+    for i in range(transitions):
+        rec.record({"sensors": rng.random(6)}, action=rng.uniform(-5, 5, 2),
+                   actor=i % 4, rewards=rng.random(4), meta_reward=0.0,
+                   terminated=False, truncated=i % 10 == 9)  # fmt: skip
+        if i % 10 == 9:
+            rec.begin_episode({"sensors": rng.random(6)})
+        if rec.pending == 8:
+            core.ingest(rec.take())

@@ -13,8 +13,8 @@ import time
 import numpy as np
 import pytest
 import torch
+from service_testing import fill
 
-from protocol.recorder import ExperienceRecorder
 from services.config import load_experiment
 from services.learner.checkpoint import (
     VersionReservation,
@@ -35,17 +35,7 @@ def smoke():
 
 def trained_core(exp, updates=20) -> LearnerCore:
     core = LearnerCore(exp, device="cpu")
-    rec = ExperienceRecorder("s0", frame_stack=0)
-    rng = np.random.default_rng(0)
-    rec.begin_episode({"sensors": rng.random(6)})
-    for i in range(200):
-        rec.record({"sensors": rng.random(6)}, action=rng.uniform(-5, 5, 2),
-                   actor=i % 4, rewards=rng.random(4), meta_reward=0.0,
-                   terminated=False, truncated=i % 10 == 9)  # fmt: skip
-        if i % 10 == 9:
-            rec.begin_episode({"sensors": rng.random(6)})
-        if rec.pending == 8:
-            core.ingest(rec.take())
+    fill(core, 200, 0)
     for _ in range(updates):
         core.update()
     core.next_weights()

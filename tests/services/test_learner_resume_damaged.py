@@ -15,10 +15,9 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
+from service_testing import fill
 
-from protocol.recorder import ExperienceRecorder
 from protocol.session import free_tcp_port
 from services.config import load_experiment
 from services.learner.checkpoint import save_checkpoint
@@ -26,20 +25,6 @@ from services.learner.core import LearnerCore
 from services.runs import RunFolder
 
 SMOKE = "configs/smoke.toml"
-
-
-def fill(core: LearnerCore, transitions: int, seed: int) -> None:
-    rec = ExperienceRecorder(f"s{seed}", frame_stack=0)
-    rng = np.random.default_rng(seed)
-    rec.begin_episode({"sensors": rng.random(6)})
-    for i in range(transitions):
-        rec.record({"sensors": rng.random(6)}, action=rng.uniform(-5, 5, 2),
-                   actor=i % 4, rewards=rng.random(4), meta_reward=0.0,
-                   terminated=False, truncated=i % 10 == 9)  # fmt: skip
-        if i % 10 == 9:
-            rec.begin_episode({"sensors": rng.random(6)})
-        if rec.pending == 8:
-            core.ingest(rec.take())
 
 
 @pytest.fixture(scope="module")
