@@ -6,6 +6,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 CONFIG ?= configs/default.toml
+ARGS   ?=
 
 # numpy's OpenBLAS threads fight torch's OpenMP threads on few cores (agents/README.md).
 export OPENBLAS_NUM_THREADS ?= 1
@@ -25,7 +26,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 run: $(STAMP)
-	$(VENV)/bin/hddpg up $(CONFIG)
+	$(VENV)/bin/hddpg up $(CONFIG) $(ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
