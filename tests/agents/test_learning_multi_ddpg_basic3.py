@@ -16,6 +16,14 @@ OU σ 0.12 is read in normalised units here (``noise_units="normalized"``, 0.6 t
 units): seeds 0-4 then all pass at the first test (~1 000 steps, [0.87, 1, 1]); with
 the default thesis-unit σ seeds 0-2 pass at 1 003, 1 005 and 3 028 steps.
 Tests: each actor drives two 40-step episodes without noise from fixed random poses.
+
+What the learned actors do is a fixed action each (full speed straight, spin left, spin
+right), so meeting the thresholds alone would not show learning: the right fixed
+actions, hard-wired, meet them too. Here the actors are paid for the tasks in a shuffled
+order (actor 0 for "right", 1 for "straight", 2 for "left"), which only the rewards tell;
+the test runs the tasks' own fixed actions in the usual order and the untrained actors as
+baselines that must fail it, and holds each learned actor to the best fixed action for
+its task (the slow ideal [1.18, 1.18] scores more than full speed on "straight").
 """
 
 from __future__ import annotations
@@ -25,14 +33,36 @@ import pytest
 import torch
 from agent_loops import Replay, Step, run_episode
 
+from agents.common.acting import Decision
 from agents.common.spec import ObsSpec
 from agents.multi_ddpg.acting import MultiDDPGPolicy
 from agents.multi_ddpg.config import MultiDDPGConfig
 from agents.multi_ddpg.learning import MultiDDPGLearner
+from scenarios.tasks import TASKS
 
 BUDGET_STEPS = 4000
-THRESHOLDS = np.array([0.8, 0.8, 0.8])  # straight, left, right
+THRESHOLD = 0.8
 SPEC = ObsSpec(frame_stack=3, image=False)
+TASK_OF_ACTOR = np.array([2, 0, 1])  # Basic3's (straight, left, right): actor g paid for task
+IDEAL = {name: TASKS[name].ideal_action for name in ("straight", "left", "right")}
+FIXED_ACTIONS = [  # one fixed action per task, ideal and at full speed, in Basic3's order
+    (IDEAL["straight"], (5.0, 5.0)),
+    (IDEAL["left"], (-5.0, 5.0)),
+    (IDEAL["right"], (5.0, -5.0)),
+]
+
+
+class FixedActions:
+    """A policy whose actor g always does ``actions[g]`` (thesis units)."""
+
+    def __init__(self, actions) -> None:
+        self.actions = [np.asarray(a, np.float32) for a in actions]
+
+    def begin_episode(self) -> None:
+        pass
+
+    def act(self, obs, *, explore, actor=None):
+        return Decision(self.actions[actor].copy(), actor)
 
 
 def basic3_config(seed: int, **overrides) -> MultiDDPGConfig:
@@ -40,7 +70,14 @@ def basic3_config(seed: int, **overrides) -> MultiDDPGConfig:
     return MultiDDPGConfig(**settings)
 
 
-def actor_scores(policy, test_env, n_actors: int, episodes: int = 2) -> np.ndarray:
+def paid(info, task_of_actor=TASK_OF_ACTOR) -> np.ndarray:
+    """The reward vector in the actors' order: element g is actor g's task."""
+    return info["rewards"][np.asarray(task_of_actor)]
+
+
+def actor_scores(
+    policy, test_env, n_actors: int = 3, episodes: int = 2, task_of_actor=TASK_OF_ACTOR
+) -> np.ndarray:
     """Average reward per action of each actor on its own task, without noise."""
     from services.sim.units import thesis_to_env
 
@@ -55,7 +92,7 @@ def actor_scores(policy, test_env, n_actors: int, episodes: int = 2) -> np.ndarr
                 actor=g,
                 to_env=thesis_to_env,
                 wrap_obs=lambda o: o,
-                reward_vector=lambda r, info: info["rewards"],
+                reward_vector=lambda r, info: paid(info, task_of_actor),
                 seed=10_000 + e,
             )
             rewards.extend(ep.rewards[:, g])
@@ -63,9 +100,18 @@ def actor_scores(policy, test_env, n_actors: int, episodes: int = 2) -> np.ndarr
     return np.array(scores)
 
 
+def best_fixed_score(task: int, test_env) -> float:
+    """The best score of the fixed actions for ``task`` on the test's episodes."""
+    return max(
+        actor_scores(FixedActions([a] * 3), test_env, 1, task_of_actor=[task])[0]
+        for a in FIXED_ACTIONS[task]
+    )
+
+
 def train_basic3(
     seed: int, budget: int = BUDGET_STEPS, eval_every: int = 1000, **overrides
-) -> tuple[int | None, np.ndarray]:
+) -> tuple[int | None, np.ndarray, dict[str, np.ndarray]]:
+    """Steps to the threshold (None: not within ``budget``), the last scores, baselines."""
     from services.sim import EnvConfig, make_env
     from services.sim.units import thesis_to_env
 
@@ -76,6 +122,14 @@ def train_basic3(
     policy.seed(seed)
     env = make_env("Basic3", EnvConfig(image=False, seed=seed))
     test_env = make_env("Basic3", EnvConfig(image=False, max_steps=40, seed=seed + 1))
+    with torch.random.fork_rng():  # the baselines leave the training's randomness alone
+        untrained = MultiDDPGPolicy(config, SPEC)
+        untrained.load_weights(learner.export_weights())
+    baselines = {
+        "untrained": actor_scores(untrained, test_env),
+        "fixed, usual order": actor_scores(FixedActions(a for a, _ in FIXED_ACTIONS), test_env),
+        "best fixed action": np.array([best_fixed_score(t, test_env) for t in TASK_OF_ACTOR]),
+    }
     replay = Replay(budget, SPEC, 3, 2)
     rng = np.random.default_rng(seed)
     steps, scores = 0, np.zeros(3)
@@ -97,20 +151,28 @@ def train_basic3(
             actor=None,
             to_env=thesis_to_env,
             wrap_obs=lambda o: o,
-            reward_vector=lambda r, info: info["rewards"],
+            reward_vector=lambda r, info: paid(info),
             seed=seed * 100_000 + episode,
             on_step=learn,
         )
         episode += 1
         if steps >= next_eval:
             next_eval += eval_every
-            scores = actor_scores(policy, test_env, 3)
-            if np.all(scores >= THRESHOLDS):
-                return steps, scores
-    return None, scores
+            scores = actor_scores(policy, test_env)
+            print(f"{steps} steps: reward per action {scores.round(3)}")  # shown on a failure
+            if np.all(scores >= THRESHOLD):
+                return steps, scores, baselines
+    return None, scores, baselines
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # a failing run trains the whole budget: > 300 s on a loaded CI box
 def test_multi_ddpg_learns_the_three_basic_tasks_within_the_budget():
-    steps, scores = train_basic3(seed=1)
-    assert steps is not None, f"average reward per action {scores} after {BUDGET_STEPS} steps"
+    steps, scores, baselines = train_basic3(seed=1)
+    report = f"learned {scores} after {steps or BUDGET_STEPS} steps; baselines {baselines}"
+    # neither the untrained actors nor the tasks' fixed actions in the usual order pass
+    assert np.all(baselines["untrained"] < 0.2), report
+    assert np.all(baselines["fixed, usual order"] < 0.2), report
+    assert steps is not None, report
+    # each actor found its own task from the rewards alone, close to the best fixed action
+    assert np.all(scores >= baselines["best fixed action"] - 0.15), report
