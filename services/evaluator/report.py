@@ -158,7 +158,7 @@ def _heldout_cell(s: RunSummary) -> str:
 def table_markdown(summaries: dict[tuple[str, str], list[RunSummary]]) -> str:
     """Table 5-2, thesis beside ours, one row per seed; cells without runs say so."""
     lines = [
-        "| scenario | algorithm | thesis (best 10-ep test) | run (seed) | episodes | "
+        "| scenario | algorithm | thesis (best 10-ep test) | run (seed) | last test (episode) | "
         "ours: best 10-ep test | first test ≥ 80 % | ours: held-out, best policy "
         "(100 episodes, Wilson 95 %) | vs thesis |",
         "|---|---|---|---|---|---|---|---|---|",
