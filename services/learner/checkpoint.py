@@ -41,6 +41,7 @@ import json
 import logging
 import os
 import re
+import time
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -197,13 +198,27 @@ def save_checkpoint(
         "totals": _totals(state),
     }
     text = (json.dumps(manifest, indent=1) + "\n").encode()
-    _atomic(new.manifest_path, lambda f: f.write(text))
+    _atomic(new.manifest_path, lambda f: (f.write(text), _pause_for_tests()))
     _fsync_dir(folder)
     _rotate(folder, keep, {Path(p).name for p in protect})
     for stray in folder.glob(".ckpt-*.tmp"):  # left by a process killed mid-write
         if not _pid_alive(stray):
             stray.unlink(missing_ok=True)
     return new.path
+
+
+PAUSE_FILE_ENV = "HDDPG_TEST_CHECKPOINT_PAUSE_FILE"
+"""Test hook: while the file this names exists, a checkpoint's manifest write waits."""
+
+
+def _pause_for_tests(limit_s: float = 300.0) -> None:
+    """Hold the manifest write (its temporary file open, the ``.pt`` and replay in place)
+    while ``$HDDPG_TEST_CHECKPOINT_PAUSE_FILE`` exists, so tests/e2e/test_faults.py can
+    kill the learner in the middle of a checkpoint at a known point. Unset: no effect."""
+    name = os.environ.get(PAUSE_FILE_ENV)
+    deadline = time.monotonic() + limit_s
+    while name and os.path.exists(name) and time.monotonic() < deadline:
+        time.sleep(0.05)
 
 
 def _rotate(folder: Path, keep: int, protect: set[str]) -> None:

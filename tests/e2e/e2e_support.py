@@ -28,14 +28,20 @@ from protocol.session import free_tcp_port
 SMOKE = "configs/smoke.toml"
 START_S = 120.0
 """How long a process may take to start and connect on a slow, loaded machine."""
+PATIENCE = float(os.environ.get("HDDPG_E2E_PATIENCE", "3"))
+"""Every timeout here is stretched by this factor (``$HDDPG_E2E_PATIENCE``, default 3).
+The stated figures are what a quiet 2-core machine needs with room to spare; a loaded CI
+box, or tests at nice 19 beside training runs, needs more. Waits end on their condition,
+so a passing run never waits longer for it; only a failure is reported later."""
 
 
 def wait_for(predicate: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    """Poll ``predicate`` until truthy and return its value; fail naming ``what``."""
-    deadline = time.monotonic() + timeout_s
+    """Poll ``predicate`` until truthy and return its value; fail naming ``what`` after
+    ``timeout_s`` (× ``PATIENCE``)."""
+    deadline = time.monotonic() + timeout_s * PATIENCE
     while not (value := predicate()):
         if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
+            pytest.fail(f"timed out after {timeout_s * PATIENCE:g} s waiting for {what}")
         time.sleep(0.05)
     return value
 
@@ -75,6 +81,32 @@ def rss_kib(pid: int) -> int:
     raise AssertionError(f"no VmRSS for {pid}")
 
 
+TCP_ESTABLISHED, TCP_CLOSE_WAIT = "01", "08"
+
+
+def tcp_states_to(pid: int, port: int) -> list[str]:
+    """States (hex, as /proc/net/tcp writes them) of the TCP sockets of ``pid`` whose
+    remote port is ``port``: ``01`` established, ``08`` closed by the peer but not yet by
+    ``pid`` (it has not noticed)."""
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    states = []
+    for table in ("tcp", "tcp6"):
+        lines = Path(f"/proc/{pid}/net/{table}").read_text().splitlines()[1:]
+        for line in lines:
+            fields = line.split()
+            remote, state, inode = fields[2], fields[3], fields[9]
+            if inode in inodes and int(remote.rsplit(":", 1)[1], 16) == port:
+                states.append(state)
+    return states
+
+
 def endpoint() -> str:
     return f"tcp/127.0.0.1:{free_tcp_port()}"
 
@@ -82,8 +114,11 @@ def endpoint() -> str:
 class Process:
     """One child process, its output in ``log``, stopped (SIGKILL) at teardown at the latest."""
 
-    def __init__(self, name: str, command: list[str], log: Path) -> None:
+    def __init__(
+        self, name: str, command: list[str], log: Path, env: dict[str, str] | None = None
+    ) -> None:
         self.name, self.command, self.log = name, command, log
+        self.env = None if env is None else {**os.environ, **env}
         self.proc: subprocess.Popen | None = None
         self.started_at = 0.0
 
@@ -91,7 +126,11 @@ class Process:
         self.log.parent.mkdir(parents=True, exist_ok=True)
         with self.log.open("ab") as out:
             self.proc = subprocess.Popen(
-                self.command, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT
+                self.command,
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                env=self.env,
             )
         self.started_at = time.monotonic()
         return self
@@ -117,7 +156,7 @@ class Process:
         t = time.monotonic()
         self.proc.send_signal(sig)
         try:
-            rc = self.proc.wait(timeout=timeout_s)
+            rc = self.proc.wait(timeout=timeout_s * PATIENCE)
         except subprocess.TimeoutExpired:
             self.kill()
             pytest.fail(f"{self.name} did not exit within {timeout_s} s of {sig!r}")
@@ -162,8 +201,16 @@ class System:
     def folder(self) -> Path:
         return self.runs / self.run
 
-    def service(self, service: str, instance: str, *, log_level: str | None = None) -> Process:
-        """Start ``python -m services.<service>`` (a new log file per start)."""
+    def service(
+        self,
+        service: str,
+        instance: str,
+        *,
+        log_level: str | None = None,
+        env: dict[str, str] | None = None,
+    ) -> Process:
+        """Start ``python -m services.<service>`` (a new log file per start), with ``env``
+        added to this process's environment."""
         n = sum(p.name.startswith(f"{service}-{instance}") for p in self.processes)
         cmd = [
             sys.executable, "-m", f"services.{service}", "--config", self.config,
@@ -172,7 +219,7 @@ class System:
             "--log-level", log_level or self.log_level,
         ]  # fmt: skip
         name = f"{service}-{instance}" + (f".{n}" if n else "")
-        proc = Process(name, cmd, self.tmp / "logs" / f"{name}.log").start()
+        proc = Process(name, cmd, self.tmp / "logs" / f"{name}.log", env).start()
         self.processes.append(proc)
         return proc
 

@@ -4,16 +4,19 @@ own process on loopback, killed with SIGKILL (kill -9) while they work."""
 from __future__ import annotations
 
 import math
-import os
 import subprocess
 import sys
 import time
 import uuid
+from pathlib import Path
 
 import numpy as np
 import pytest
 from e2e_support import (
+    PATIENCE,
     START_S,
+    TCP_CLOSE_WAIT,
+    TCP_ESTABLISHED,
     Observer,
     Router,
     System,
@@ -21,15 +24,23 @@ from e2e_support import (
     incarnation_of,
     rss_kib,
     sent_sequences,
+    smoke_variant,
+    tcp_states_to,
     wait_for,
 )
 
 from protocol.codec import encode
 from protocol.recorder import ExperienceRecorder
 from protocol.streams import declare_publisher, has_subscribers
-from services.learner.checkpoint import load_newest
+from services.learner.checkpoint import PAUSE_FILE_ENV, load_newest
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = pytest.mark.timeout(300 * PATIENCE)
+
+
+def patient_smoke(tmp: Path) -> Path:
+    """The smoke config, its simulators waiting up to 10 min for the first weights: a
+    learner started beside them on a loaded machine can take minutes to publish them."""
+    return smoke_variant(tmp, "smoke-patient", sim={"weights_timeout_s": 600.0})
 
 
 def run_id(what: str) -> str:
@@ -59,7 +70,7 @@ def send_with_a_gap(session, run: str) -> int:
 def test_a_killed_simulator_is_gone_its_restart_rejoins_and_nothing_it_sent_is_lost(tmp_path):
     run, ep = run_id("simkill"), endpoint()
     router = Router(ep, tmp_path / "logs" / "router.log").start()
-    system = System(tmp_path, run, ep, log_level="DEBUG")
+    system = System(tmp_path, run, ep, patient_smoke(tmp_path), log_level="DEBUG")
     watch = subprocess.Popen(
         [sys.executable, "-m", "services.watch", run, "--zenoh-connect", ep],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -118,7 +129,7 @@ def test_a_killed_simulator_is_gone_its_restart_rejoins_and_nothing_it_sent_is_l
         assert learner.stop()[0] == 0
     finally:
         watch.terminate()
-        watched = watch.communicate(timeout=30)[0]
+        watched = watch.communicate(timeout=30 * PATIENCE)[0]
         obs.close()
         system.close()
         router.kill()
@@ -156,35 +167,47 @@ def system_log(system: System, sim: str, incarnation: int) -> str:
     raise AssertionError(f"no log of sim {sim} incarnation {incarnation}")
 
 
-def kill_while_checkpointing(proc, folder) -> tuple[float, str]:
-    """SIGKILL ``proc`` as soon as a checkpoint file is being written in ``folder`` (the
-    learner checkpoints every 2 s; writing takes ~20 ms). Returns (when, what was written)."""
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        tmp = [n for n in os.listdir(folder) if n.startswith(".ckpt-")]
-        if tmp:
-            t = time.monotonic()
-            proc.kill()
-            return t, tmp[0]
-        time.sleep(0.0005)
-    pytest.fail("no checkpoint was being written within 60 s")
+def kill_mid_checkpoint(proc, folder: Path, pause: Path) -> tuple[float, Path]:
+    """SIGKILL ``proc`` while it writes a checkpoint, at a known point: ``pause`` (the
+    learner's $HDDPG_TEST_CHECKPOINT_PAUSE_FILE) makes its next checkpoint hold in the
+    manifest write — the .pt (and replay) renamed into place, the manifest a temporary
+    file — and the kill lands there. Returns (when, the half-written manifest)."""
+    pause.touch()
+    held = wait_for(lambda: sorted(folder.glob(".ckpt-*.manifest.json.*.tmp")), 60,
+                    "a checkpoint held in its manifest write")  # fmt: skip
+    t = time.monotonic()
+    proc.kill()
+    pause.unlink()
+    assert len(held) == 1, held
+    return t, held[0]
 
 
-def stalled(obs: Observer, sim: str, after: float) -> dict | None:
-    """The newest metrics of ``sim`` if it reported twice after ``after`` without a step."""
+def waited_for_credit(obs: Observer, sim: str, after: float) -> dict | None:
+    """The newest metrics of ``sim`` once, after ``after``, it reported out of credit and
+    then twice more without a step (no credit comes back without a learner status)."""
     seen = obs.since(after, "sim", sim)
-    if len(seen) >= 2 and seen[0]["counters"]["env_steps"] == seen[-1]["counters"]["env_steps"]:
-        return seen[-1]
-    return None
+    first = next((i for i, m in enumerate(seen) if m["gauges"].get("credit") == 0), None)
+    if first is None or len(seen) - first < 3:
+        return None
+    steps = {m["counters"]["env_steps"] for m in seen[first:]}
+    credit = {m["gauges"].get("credit") for m in seen[first:]}
+    assert len(steps) == 1 and credit == {0}, (sim, steps, credit)
+    return seen[-1]
+
+
+def plateau(samples: list[int], n: int = 5, spread_kib: int = 1024) -> bool:
+    """Whether the last ``n`` RSS samples lie within ``spread_kib`` of each other."""
+    return len(samples) >= n and max(samples[-n:]) - min(samples[-n:]) < spread_kib
 
 
 def test_a_killed_learner_resumes_from_its_checkpoint_and_the_simulators_wait_for_it(tmp_path):
     run, ep = run_id("learnerkill"), endpoint()
     router = Router(ep, tmp_path / "logs" / "router.log").start()
-    system = System(tmp_path, run, ep)
+    system = System(tmp_path, run, ep, patient_smoke(tmp_path))
     obs = Observer(ep, run)
+    pause = tmp_path / "pause-checkpoint"
     try:
-        learner = system.service("learner", "0")
+        learner = system.service("learner", "0", env={PAUSE_FILE_ENV: str(pause)})
         sims = {name: system.service("sim", name) for name in ("a", "b")}
         evaluator = system.service("evaluator", "0")
         wait_for(
@@ -198,27 +221,40 @@ def test_a_killed_learner_resumes_from_its_checkpoint_and_the_simulators_wait_fo
         wait_for(lambda: obs.of("evaluator", "0")["counters"], START_S, "evaluator metrics")
         versions_before = max(s["weights_version"] for s in obs.status)
 
-        killed_at, writing = kill_while_checkpointing(learner, system.folder / "checkpoints")
-        ckpt = load_newest(system.folder / "checkpoints")
-        assert ckpt is not None
+        folder = system.folder / "checkpoints"
+        killed_at, writing = kill_mid_checkpoint(learner, folder, pause)
+        # killed mid-write: the held checkpoint's .pt is there without its manifest, and
+        # the newest complete one before it is what a restart resumes from
+        held = writing.name[1:18]  # ckpt-<12 digits>
+        assert (folder / f"{held}.pt").exists() and not (folder / f"{held}.manifest.json").exists()
+        ckpt = load_newest(folder)
+        assert ckpt is not None and ckpt.path.name < f"{held}.pt", (ckpt.path, held)
+        assert ckpt.sequence == int(held[5:]) - 1
         saved = ckpt.state
-        left = list((system.folder / "checkpoints").glob(".ckpt-*.tmp"))
-        if left:  # killed mid-write: the half-written one is not what it resumes from
-            assert all(ckpt.path.name[:17] < t.name[1:18] for t in left), (ckpt.path, left)
-        rss_at_kill = {n: rss_kib(p.pid) for n, p in sims.items()}
+        left = list(folder.glob(".ckpt-*.tmp"))
+        assert left == [writing]
         # the simulators run out of credit (a status older than 5 s is none) and wait:
         # still alive, still reporting, no more steps, holding less than their credit
-        rss_max = dict(rss_at_kill)
+        rss = {n: [rss_kib(p.pid)] for n, p in sims.items()}
         for name in sims:
-            m = wait_for(lambda n=name: stalled(obs, n, killed_at + 6.0), 60, f"sim {name} waits")
+            m = wait_for(lambda n=name: waited_for_credit(obs, n, killed_at), 120,
+                         f"sim {name} waiting for credit")  # fmt: skip
             assert m["gauges"]["pending_transitions"] <= 32 + 8  # credit_slack + a batch
-            for n, p in sims.items():
-                rss_max[n] = max(rss_max[n], rss_kib(p.pid))
         waited_s = time.monotonic() - killed_at
-        assert obs.since(killed_at + 5.0, "evaluator", "0"), "the evaluator went quiet"
+        stalled_at = time.monotonic()
+
+        def steady() -> bool:  # bounded memory: each sim's RSS levels off while it waits
+            for n, p in sims.items():
+                rss[n].append(rss_kib(p.pid))
+            time.sleep(0.5)
+            return all(plateau(samples) for samples in rss.values())
+
+        wait_for(steady, 120, "the waiting simulators' memory levelling off")
+        wait_for(lambda: len(obs.since(stalled_at, "evaluator", "0")) >= 2, 60,
+                 "the evaluator reporting while the learner is gone")  # fmt: skip
+        for n in sims:  # and the simulators never stepped while they waited
+            assert waited_for_credit(obs, n, killed_at)
         assert all(p.alive() for p in (*sims.values(), evaluator))
-        for n in sims:  # bounded: no growth beyond noise while the learner is gone
-            assert rss_max[n] - rss_at_kill[n] < 20 * 1024, (n, rss_at_kill[n], rss_max[n])
 
         restarted_at = time.monotonic()
         learner2 = system.service("learner", "0")
@@ -257,17 +293,17 @@ def test_a_killed_learner_resumes_from_its_checkpoint_and_the_simulators_wait_fo
         obs.close()
         system.close()
         router.kill()
-    print(f"\nlearner killed while writing {writing} ({len(left)} left half-written), resumed "
-          f"from {ckpt.path.name}; "
-          f"learner killed at update {saved['learner']['update_count']}; simulators waited "
-          f"{waited_s:.1f} s (RSS growth {max(rss_max[n] - rss_at_kill[n] for n in sims)} KiB); "
+    growth = max(max(r) - r[0] for r in rss.values())
+    print(f"\nlearner killed while writing {writing.name}, resumed from {ckpt.path.name}; "
+          f"learner killed at update {saved['learner']['update_count']}; simulators out of "
+          f"credit {waited_s:.1f} s after the kill (RSS growth while waiting {growth} KiB); "
           f"restarted learner's first status {resumed_s:.1f} s after its start")  # fmt: skip
 
 
 def test_every_service_waits_for_the_router_and_reconnects_when_it_comes_back(tmp_path):
     run, ep = run_id("router"), endpoint()
     router = Router(ep, tmp_path / "logs" / "router.log")
-    system = System(tmp_path, run, ep)
+    system = System(tmp_path, run, ep, patient_smoke(tmp_path))
     obs = None
     try:
         # started before the router: each retries opening its session until it is there
@@ -289,10 +325,16 @@ def test_every_service_waits_for_the_router_and_reconnects_when_it_comes_back(tm
             **{f"steps_{n}": obs.counter("sim", n, "env_steps") for n in ("a", "b")},
         }
 
+        port = int(ep.rsplit(":", 1)[1])
+        assert all(TCP_ESTABLISHED in tcp_states_to(p.pid, port) for p in services)
         router.kill()  # kill -9: every service loses its router at once
-        down_at = time.monotonic()
-        wait_for(lambda: time.monotonic() - down_at > 3.0 and all(p.alive() for p in services),
-                 30, "3 s without a router")  # fmt: skip
+
+        def all_noticed() -> bool:  # each closed its link: it must reconnect, not carry on
+            linked = {TCP_ESTABLISHED, TCP_CLOSE_WAIT}
+            return all(p.alive() and not linked & set(tcp_states_to(p.pid, port))
+                       for p in services)  # fmt: skip
+
+        wait_for(all_noticed, 60, "every service closing its link to the dead router")
         router.start()  # the same endpoint
         back_at = time.monotonic()
         token_s, metrics_s = {}, {}
