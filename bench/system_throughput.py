@@ -3,9 +3,11 @@
 For each config (the default h-DDPG with the camera, and the image-free smoke config):
 
 1. **in memory** (the baseline): a ``LearnerCore`` of the experiment, its replay filled
-   with synthetic transitions of the right shapes, doing sample + update in a loop in
-   this process, with the learner service's torch thread count — measured before and
-   after the distributed runs and averaged, so a drift in machine load hits both sides;
+   with real experience — a simulator's ``ActingLoop`` (services/sim/loop.py: the real
+   env, the untrained policy exploring) with in-memory seams, acted once per config —
+   doing sample + update in a loop in this process, with the learner service's torch
+   thread count — measured before and after the distributed runs and averaged, so a
+   drift in machine load hits both sides;
 2. **distributed**: a Zenoh router process, the learner service and 1, then 2,
    simulator services as separate processes (``python -m services.X``) on loopback, as
    ``hddpg up`` runs them (no evaluator); measured over a window from the learner's and
@@ -43,12 +45,22 @@ import zenoh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agents.registry import algorithm
 from hddpg.machine import describe_machine
+from protocol.messages import ExperienceBatch
 from protocol.recorder import ExperienceRecorder
 from protocol.router import router_process
 from services.config import Experiment, load_experiment
 from services.learner.core import LearnerCore
 from services.learner.service import default_torch_threads
+from services.sim.loop import (
+    ActingLoop,
+    MemorySink,
+    MemoryWeights,
+    ScheduledControl,
+    first_episode_seeded,
+)
+from services.sim.registry import make_env
 
 RESULTS = Path(__file__).with_name("results") / "system_throughput.json"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -66,34 +78,43 @@ def cpu_seconds(pid: int) -> float:
 # ---------------------------------------------------------------- in memory
 
 
-def in_memory(exp: Experiment, seconds: float) -> dict[str, float]:
-    """Updates/s of the experiment's learner sampling a synthetic replay in this process."""
+def acted_experience(exp: Experiment, transitions: int) -> list[ExperienceBatch]:
+    """``transitions`` steps of one simulator's ``ActingLoop`` into memory: the real env
+    and the experiment's untrained policy exploring with its own defaults."""
+    spec = exp.spec
+    env = make_env(exp.env.scenario, exp.env.config)
+    policy = algorithm(exp.agent.algorithm).policy_cls(
+        exp.agent.config, spec.obs_spec, device="cpu"
+    )
+    policy.seed(0)
+    batches: list[ExperienceBatch] = []
+    acting = ActingLoop(
+        env,
+        policy,
+        ExperienceRecorder("mem", frame_stack=spec.wire_frame_stack),
+        weights=MemoryWeights(),
+        sink=MemorySink(batches.append),
+        control=ScheduledControl(),
+        reset_seed=first_episode_seeded(0),
+        batch_size=exp.sim.batch_size,
+    )
+    try:
+        acting.run(lambda: acting.steps >= transitions)
+        acting.send()
+    finally:
+        env.close()
+    return batches
+
+
+def in_memory(
+    exp: Experiment, experience: list[ExperienceBatch], seconds: float
+) -> dict[str, float]:
+    """Updates/s of the experiment's learner sampling a replay of ``experience`` in this process."""
     threads = exp.learner.torch_threads or default_torch_threads()
     torch.set_num_threads(threads)
     core = LearnerCore(exp, device=exp.learner.device)
-    spec, k = exp.spec, exp.spec.wire_frame_stack
-    rng = np.random.default_rng(0)
-    rec = ExperienceRecorder("mem", frame_stack=k)
-
-    def obs() -> dict[str, np.ndarray]:
-        o = {"sensors": rng.random(spec.sensor_dim).astype(np.float32)}
-        if k:
-            o["image"] = rng.integers(0, 255, (k, 64, 64), dtype=np.uint8)
-        return o
-
-    rec.begin_episode(obs())
-    g = len(spec.task_names)
-    for i in range(max(exp.min_replay, 2000)):
-        end = i % spec.max_steps == spec.max_steps - 1
-        actor = int(rng.integers(exp.n_actors))
-        action = rng.uniform(-5, 5, 2)
-        rewards = rng.random(g)
-        rec.record(obs(), action=action, actor=actor, rewards=rewards, meta_reward=0.0,
-                   terminated=False, truncated=end)  # fmt: skip
-        if end:
-            rec.begin_episode(obs())
-        if rec.pending >= 16:
-            core.ingest(rec.take())
+    for batch in experience:
+        core.ingest(batch)
     for _ in range(3):
         core.update()
     n, t0, c0 = 0, time.perf_counter(), time.process_time()
@@ -246,9 +267,10 @@ def main() -> None:
     rows = []
     for name, path in configs.items():
         exp = load_experiment(path)
-        before = in_memory(exp, mem_s / 2)
+        experience = acted_experience(exp, max(exp.min_replay, 2000))
+        before = in_memory(exp, experience, mem_s / 2)
         windows = distributed(path, (1, 2), warmup_s, window_s)
-        after = in_memory(exp, mem_s / 2)  # before and after: the machine's drift averages out
+        after = in_memory(exp, experience, mem_s / 2)  # the machine's drift averages out
         mem = {k: (before[k] + after[k]) / 2 for k in ("updates_per_s", "updates_per_cpu_s")}
         for key in ("updates_per_s", "updates_per_cpu_s"):
             figures[f"{name}.in_memory.{key}"] = mem[key]

@@ -1,72 +1,146 @@
 """``hddpg``: the one command-line front door.
 
 Each subcommand lives in the module that owns the concept and exposes
-``main(argv: list[str] | None) -> int``; this file only maps names to modules and is
-imported lazily, so ``hddpg --help`` stays instant and a service's heavy imports
-(torch, pybullet) load only when that service runs. Errors the project raises on
-purpose (``HddpgError``: bad config, bad argument, protocol violation) end as one
-readable line and exit code 2, never a traceback.
+``main(argv: list[str] | None) -> int``; this file only names them. Each entry below is
+a plain ``from <module> import main`` inside a small function, so readers and
+import-reading tools follow every edge, ``hddpg --help`` stays instant, and a service's
+heavy imports (torch, pybullet) load only when that service runs. ``run_entry``
+(``hddpg.entry``) turns errors the project raises on purpose (``HddpgError``: bad
+config, bad argument, protocol violation) into one readable line and exit code 2,
+never a traceback.
 """
 
 from __future__ import annotations
 
-import importlib
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
-from hddpg.errors import HddpgError
+from hddpg.entry import Main, run_entry
 
-# "name" or "group name" -> (module with main(argv), one-line help)
-COMMANDS: dict[str, tuple[str, str]] = {
-    "protocol show": ("protocol.show", "subscribe to a key expression and print decoded messages"),
-    "protocol check": (
-        "protocol.check",
-        "validate everything seen on a run's keys against the schema",
+__all__ = ["COMMANDS", "Command", "main", "resolve", "run_entry"]
+
+
+class Command(NamedTuple):
+    main: Main
+    help: str
+
+
+def _protocol_show(argv: list[str] | None) -> int:
+    from protocol.show import main
+
+    return main(argv)
+
+
+def _protocol_check(argv: list[str] | None) -> int:
+    from protocol.check import main
+
+    return main(argv)
+
+
+def _router(argv: list[str] | None) -> int:
+    from protocol.router import main
+
+    return main(argv)
+
+
+def _sim_show(argv: list[str] | None) -> int:
+    from services.sim.show import main
+
+    return main(argv)
+
+
+def _eval(argv: list[str] | None) -> int:
+    from services.evaluator.heldout import main
+
+    return main(argv)
+
+
+def _report(argv: list[str] | None) -> int:
+    from services.evaluator.report import main
+
+    return main(argv)
+
+
+def _play(argv: list[str] | None) -> int:
+    from services.evaluator.play import main
+
+    return main(argv)
+
+
+def _params(argv: list[str] | None) -> int:
+    from agents.params import main
+
+    return main(argv)
+
+
+def _runs(argv: list[str] | None) -> int:
+    from services.overview import main
+
+    return main(argv)
+
+
+def _board(argv: list[str] | None) -> int:
+    from services.board import main
+
+    return main(argv)
+
+
+def _up(argv: list[str] | None) -> int:
+    from services.up import main
+
+    return main(argv)
+
+
+def _watch(argv: list[str] | None) -> int:
+    from services.watch import main
+
+    return main(argv)
+
+
+def _learner(argv: list[str] | None) -> int:
+    from services.learner.__main__ import main
+
+    return main(argv)
+
+
+def _sim(argv: list[str] | None) -> int:
+    from services.sim.__main__ import main
+
+    return main(argv)
+
+
+def _evaluator(argv: list[str] | None) -> int:
+    from services.evaluator.__main__ import main
+
+    return main(argv)
+
+
+# "name" or "group name" -> its main and one-line help
+COMMANDS: dict[str, Command] = {
+    "protocol show": Command(
+        _protocol_show, "subscribe to a key expression and print decoded messages"
     ),
-    "protocol router": ("protocol.router", "run a Zenoh router for hddpg services"),
-    "router": ("protocol.router", "run a Zenoh router for hddpg services (= protocol router)"),
-    "sim show": (
-        "services.sim.show",
-        "write top-down trajectory and camera pictures of a scenario",
+    "protocol check": Command(
+        _protocol_check, "validate everything seen on a run's keys against the schema"
     ),
-    "eval": (
-        "services.evaluator.heldout",
-        "held-out test of a run's saved policy: success with a Wilson 95 % interval",
+    "protocol router": Command(_router, "run a Zenoh router for hddpg services"),
+    "router": Command(_router, "run a Zenoh router for hddpg services (= protocol router)"),
+    "sim show": Command(_sim_show, "write top-down trajectory and camera pictures of a scenario"),
+    "eval": Command(
+        _eval, "held-out test of a run's saved policy: success with a Wilson 95 % interval"
     ),
-    "report": (
-        "services.evaluator.report",
-        "Table 5-2 and its figures, rebuilt from the committed results",
-    ),
-    "play": (
-        "services.evaluator.play",
-        "film a run's saved policy: MP4 of top view and camera, trajectories",
-    ),
-    "params": ("agents.params", "print the parameter-count table against the thesis's figures"),
-    "runs": (
-        "services.overview",
-        "runs at a glance: status, episodes, best test, checkpoint, age",
-    ),
-    "board": (
-        "services.board",
-        "TensorBoard (this machine only) on the runs folder or on some runs",
-    ),
-    "up": ("services.up", "run an experiment: router, learner, simulators, evaluator, live view"),
-    "watch": ("services.watch", "print a run's metrics and evaluation results as they arrive"),
-    "learner": ("services.learner.__main__", "start the learner service of a run"),
-    "sim": ("services.sim.__main__", "start one simulator of a run"),
-    "evaluator": ("services.evaluator.__main__", "start the evaluator service of a run"),
+    "report": Command(_report, "Table 5-2 and its figures, rebuilt from the committed results"),
+    "play": Command(_play, "film a run's saved policy: MP4 of top view and camera, trajectories"),
+    "params": Command(_params, "print the parameter-count table against the thesis's figures"),
+    "runs": Command(_runs, "runs at a glance: status, episodes, best test, checkpoint, age"),
+    "board": Command(_board, "TensorBoard (this machine only) on the runs folder or on some runs"),
+    "up": Command(_up, "run an experiment: router, learner, simulators, evaluator, live view"),
+    "watch": Command(_watch, "print a run's metrics and evaluation results as they arrive"),
+    "learner": Command(_learner, "start the learner service of a run"),
+    "sim": Command(_sim, "start one simulator of a run"),
+    "evaluator": Command(_evaluator, "start the evaluator service of a run"),
 }
-
-
-def run_entry(main: Callable[[list[str] | None], int], argv: Sequence[str] | None = None) -> int:
-    """Run a subcommand's ``main``, turning project errors into one line on stderr."""
-    try:
-        return int(main(list(argv) if argv is not None else None) or 0)
-    except HddpgError as e:
-        print(f"hddpg: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
 
 
 def _usage(group: str | None = None) -> str:
@@ -75,7 +149,7 @@ def _usage(group: str | None = None) -> str:
     width = max(len(k) for k in names)
     head = f"hddpg {group} COMMAND" if group else "hddpg COMMAND"
     lines = [f"usage: {head} [ARGS...]   (hddpg COMMAND --help for its options)", ""]
-    lines += [f"  {name:<{width}}  {COMMANDS[name][1]}" for name in names]
+    lines += [f"  {name:<{width}}  {COMMANDS[name].help}" for name in names]
     return "\n".join(lines)
 
 
@@ -120,9 +194,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    module = importlib.import_module(COMMANDS[name][0])
     sys.argv[0] = f"hddpg {name}"
-    return run_entry(module.main, rest)
+    return run_entry(COMMANDS[name].main, rest)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
 """Typed errors shared by every package. Libraries raise these; only the CLI turns
-them into a one-line message and an exit code (see ``hddpg.cli.run_entry``)."""
+them into a one-line message and an exit code (see ``hddpg.entry.run_entry``)."""
 
 
 class HddpgError(Exception):

@@ -1,11 +1,12 @@
 """The whole actor-learner loop in one process, without Zenoh: for A/B runs and tests.
 
-It makes the same calls the services make — env → policy (ε-greedy actor choice, OU
-noise) → ``ExperienceRecorder`` → ``LearnerCore`` (the learner's replay, rate limiter
-and algorithm) → exported weights back into the policy every ``publish_every_updates``
-— with one simulator, and measures network health on a fixed probe set of replay
-states every ``health_every`` updates. Optional tests (``test_every`` episodes) run the
-evaluator's noise-free tests and feed p_g back as the evaluator does.
+It makes the same calls the services make — the simulator's ``ActingLoop`` (env →
+policy, ε-greedy actor choice, OU noise → ``ExperienceRecorder``) with in-memory seams
+→ ``LearnerCore`` (the learner's replay, rate limiter and algorithm) → exported weights
+back into the policy every ``publish_every_updates`` — with one simulator, and measures
+network health on a fixed probe set of replay states every ``health_every`` updates.
+Optional tests (``test_every`` episodes) run the evaluator's noise-free tests and feed
+p_g back as the evaluator does.
 
     python -m services.inprocess configs/default.toml --updates 1000 \\
         --set agent.meta_l2=0 --out runs/ab/l2_off.jsonl
@@ -42,8 +43,8 @@ from services.evaluator.testing import (
 )
 from services.learner.core import LearnerCore
 from services.runtime import derive_seed
+from services.sim.loop import ActingLoop, MemorySink, MemoryWeights, ScheduledControl, Step
 from services.sim.registry import make_env
-from services.sim.stepping import act_and_record
 
 
 @dataclass
@@ -72,6 +73,17 @@ class InProcessLoop:
         self.policy = algo.policy_cls(exp.agent.config, spec.obs_spec, device="cpu")
         self.policy.seed(derive_seed(exp.run.seed, "sim", "0"))
         self.recorder = ExperienceRecorder("sim-0", frame_stack=spec.wire_frame_stack)
+        self.weights = MemoryWeights()
+        self.acting = ActingLoop(
+            self.env,
+            self.policy,
+            self.recorder,
+            weights=self.weights,
+            sink=MemorySink(self.core.ingest),
+            control=ScheduledControl(self.core.learner.exploration),
+            reset_seed=lambda episode: derive_seed(exp.run.seed, "ep", episode),
+            batch_size=exp.sim.batch_size,
+        )
         self.tasks = list(range(len(spec.task_names)))
         self.test_env: Any = None
 
@@ -85,34 +97,21 @@ class InProcessLoop:
     ) -> LoopResult:
         """Step and learn until ``updates`` learner updates are done."""
         res = LoopResult()
-        core, learner, publish = self.core, self.core.learner, self.exp.learner
-        obs = None
-        while core.update_count < updates:
-            if obs is None:
-                e = learner.exploration(res.env_steps)
-                self.policy.set_exploration(sigma=e.sigma, epsilon=e.epsilon)
-                obs, _ = self.env.reset(seed=derive_seed(self.exp.run.seed, "ep", res.episodes))
-                self.policy.begin_episode()
-                self.recorder.begin_episode(obs)
-            step = act_and_record(self.env, self.policy, self.recorder, obs)
-            res.env_steps += 1
-            obs = step.obs
-            if step.done or self.recorder.pending >= self.exp.sim.batch_size:
-                batch = self.recorder.take()
-                if batch is not None:
-                    core.ingest(batch)
-            if step.done:
-                obs = None
-                res.episodes += 1
-                if test_every and res.episodes % test_every == 0 and core.update_count:
-                    self._row(res, self.test(res.episodes), on_row)
+        core, acting, publish = self.core, self.acting, self.exp.learner
+
+        def learn(step: Step) -> None:
+            res.env_steps, res.episodes = acting.steps, acting.episodes
+            if step.done and test_every and res.episodes % test_every == 0 and core.update_count:
+                self._row(res, self.test(res.episodes), on_row)
             while core.may_update() and core.update_count < updates:
                 core.update()
                 n = core.update_count
                 if n % publish.publish_every_updates == 0:
-                    self.policy.load_weights(learner.export_weights())
+                    self.weights.offer(core.learner.export_weights())
                 if health_every and (n % health_every == 0 or n == 10):
                     self._row(res, self.health(res), on_row)
+
+        acting.run(lambda: core.update_count >= updates, learn)
         res.updates = core.update_count
         return res
 

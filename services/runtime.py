@@ -1,5 +1,6 @@
-"""What every service process shares: its command line, stop signal, seeds, metrics and
-the counting of refused messages.
+"""What every service process shares: its command line, stop signal, seeds, metrics, the
+counting of refused messages, and its skeleton (``Service``: open the session, declare,
+loop, close).
 
 A service is started as ``python -m services.<name> --config FILE [--run ID]
 [--instance NAME] [--zenoh-...]`` (or ``hddpg <name> ...``); ``hddpg up`` starts them
@@ -19,10 +20,11 @@ import signal
 import threading
 import time
 import zlib
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import zenoh
@@ -199,7 +201,7 @@ def service_main(
     service: str,
     description: str,
     argv: list[str] | None,
-    build: Callable[[ServiceContext, StopSignal], Any],
+    build: Callable[[ServiceContext, StopSignal], Service],
     *,
     default_instance: str = "0",
     create_folder: bool = True,
@@ -256,6 +258,68 @@ def close_session(session: zenoh.Session, declared: list[Any]) -> None:
         with contextlib.suppress(Exception):
             d.undeclare()
     session.close()
+
+
+D = TypeVar("D")
+
+
+class Declared:
+    """What a service declared on its session (subscribers, publishers, liveliness
+    tokens, ``Members``): ``keep(x)`` returns ``x``; ``Service.run`` undeclares them,
+    newest first."""
+
+    def __init__(self) -> None:
+        self.items: list[Any] = []
+
+    def keep(self, declared: D) -> D:
+        self.items.append(declared)
+        return declared
+
+
+class Service(ABC):
+    """The skeleton of every service process: open its session (retrying until the
+    router is there, ``open_service_session``), ``declare`` its streams, run its
+    ``loop``, undeclare and close (``close_session``), ``release`` what it holds.
+
+    Each service states only what it declares, what its loop does and what it
+    releases; ``run`` is what ``service_main`` calls (a test runs it on a thread)."""
+
+    log: ClassVar[logging.Logger]
+
+    def __init__(self, ctx: ServiceContext, stop: StopSignal) -> None:
+        self.ctx, self.stop = ctx, stop
+
+    @abstractmethod
+    def declare(self, session: zenoh.Session, declared: Declared) -> None:
+        """Declare the service's streams, each one ``declared.keep(...)`` for the close."""
+
+    @abstractmethod
+    def loop(self, session: zenoh.Session) -> None:
+        """Work until ``self.stop`` is set, then take what is held (final publications)."""
+
+    @abstractmethod
+    def release(self) -> None:
+        """Release what the service holds beside its session (env, TensorBoard files)."""
+
+    def farewell(self) -> str:
+        """The last log line."""
+        return "stopped"
+
+    def run(self) -> int:
+        session = open_service_session(self.ctx.session, self.stop, self.log)
+        if session is None:
+            self.release()
+            self.log.info("stopped before its Zenoh session opened")
+            return 0
+        declared = Declared()
+        try:
+            self.declare(session, declared)
+            self.loop(session)
+        finally:
+            close_session(session, declared.items)
+            self.release()
+        self.log.info("%s", self.farewell())
+        return 0
 
 
 class MetricsReporter:

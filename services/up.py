@@ -654,6 +654,6 @@ def stop_children(children: list[Child], grace_s: float) -> None:
 
 
 if __name__ == "__main__":
-    from hddpg.cli import run_entry
+    from hddpg.entry import run_entry
 
     raise SystemExit(run_entry(main))

@@ -3,15 +3,17 @@
 
 from __future__ import annotations
 
-from services.runtime import service_main
+from hddpg.entry import run_entry
+from services.runtime import Service, ServiceContext, StopSignal, service_main
+
+
+def build(ctx: ServiceContext, stop: StopSignal) -> Service:
+    from services.evaluator.service import EvaluatorService  # torch, pybullet: when it runs
+
+    return EvaluatorService(ctx, stop)
 
 
 def main(argv: list[str] | None = None) -> int:
-    def build(ctx, stop):
-        from services.evaluator.service import EvaluatorService
-
-        return EvaluatorService(ctx, stop)
-
     return service_main(
         "evaluator",
         "The evaluator: tests the latest weights every N global episodes without exploration "
@@ -22,6 +24,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from hddpg.cli import run_entry
-
     raise SystemExit(run_entry(main))

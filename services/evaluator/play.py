@@ -274,6 +274,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from hddpg.cli import run_entry
+    from hddpg.entry import run_entry
 
     raise SystemExit(run_entry(main))

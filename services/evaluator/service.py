@@ -43,13 +43,13 @@ from services.evaluator.testing import (
 )
 from services.inbox import Latest, WeightsInbox, weights_shapes
 from services.runtime import (
+    Declared,
     MetricsReporter,
     Rejects,
+    Service,
     ServiceContext,
     StopSignal,
-    close_session,
     decode_or_count,
-    open_service_session,
 )
 from services.sim.registry import make_env
 
@@ -67,9 +67,11 @@ def next_target(done: list[dict[str, Any]], every: int, at_start: bool) -> int:
     return (last // every + 1) * every
 
 
-class EvaluatorService:
+class EvaluatorService(Service):
+    log = log
+
     def __init__(self, ctx: ServiceContext, stop: StopSignal) -> None:
-        self.ctx, self.stop = ctx, stop
+        super().__init__(ctx, stop)
         exp = ctx.experiment
         self.settings = exp.evaluator
         torch.set_num_threads(self.settings.torch_threads)
@@ -100,51 +102,48 @@ class EvaluatorService:
         if msg is not None:
             self.status.offer(msg, True)
 
-    def run(self) -> int:
-        ctx, keys = self.ctx, self.ctx.keys
-        session = open_service_session(ctx.session, self.stop, log)
-        if session is None:
-            self.env.close()
-            log.info("stopped before its Zenoh session opened")
-            return 0
-        declared: list[Any] = []
-        try:
-            declared.append(declare_alive(session, keys, "evaluator", ctx.instance))
-            self.publisher = declare_publisher(session, "eval", keys.eval(ctx.instance))
-            declared.append(self.publisher)
-            declared.append(session.declare_subscriber(keys.status, self._on_status))
-            declared.append(session.declare_subscriber(keys.weights, self.weights.on_sample))
-            self.metrics = MetricsReporter(session, ctx, self.settings.metrics_period_s)
-            log.info(
-                "evaluator %s of run %s: next test at global episode %d, every %d, %d episodes",
-                ctx.instance,
-                ctx.run_id,
-                self.target,
-                self.settings.every_episodes,
-                self.settings.episodes,
-            )
-            status: LearnerStatus | None = None
-            while not self.stop.is_set():
-                status = self.status.take() or status
-                episodes = status_episodes(status)
-                if episodes is not None and episodes >= self.target:
-                    self._evaluate(session, episodes)
-                else:
-                    self.stop.wait(0.1)
-                self._publish_unsent()
-                if self.metrics.due():
-                    self._publish_metrics()
+    def declare(self, session: zenoh.Session, declared: Declared) -> None:
+        keys = self.ctx.keys
+        declared.keep(declare_alive(session, keys, "evaluator", self.ctx.instance))
+        self.publisher = declared.keep(
+            declare_publisher(session, "eval", keys.eval(self.ctx.instance))
+        )
+        declared.keep(session.declare_subscriber(keys.status, self._on_status))
+        declared.keep(session.declare_subscriber(keys.weights, self.weights.on_sample))
+        self.metrics = MetricsReporter(session, self.ctx, self.settings.metrics_period_s)
+
+    def loop(self, session: zenoh.Session) -> None:
+        log.info(
+            "evaluator %s of run %s: next test at global episode %d, every %d, %d episodes",
+            self.ctx.instance,
+            self.ctx.run_id,
+            self.target,
+            self.settings.every_episodes,
+            self.settings.episodes,
+        )
+        status: LearnerStatus | None = None
+        while not self.stop.is_set():
+            status = self.status.take() or status
+            episodes = status_episodes(status)
+            if episodes is not None and episodes >= self.target:
+                self._evaluate(session, episodes)
+            else:
+                self.stop.wait(0.1)
             self._publish_unsent()
-            if self.unsent:
-                log.warning("%d results not published (in eval.jsonl): nobody subscribed",
-                            len(self.unsent))  # fmt: skip
-            self._publish_metrics()
-        finally:
-            close_session(session, declared)
-            self.env.close()
-            self.board.close()
-        log.info("stopped after %d evaluations", self.evaluations)
-        return 0
+            if self.metrics.due():
+                self._publish_metrics()
+        self._publish_unsent()
+        if self.unsent:
+            log.warning("%d results not published (in eval.jsonl): nobody subscribed",
+                        len(self.unsent))  # fmt: skip
+        self._publish_metrics()
+
+    def release(self) -> None:
+        self.env.close()
+        self.board.close()
+
+    def farewell(self) -> str:
+        return f"stopped after {self.evaluations} evaluations"
 
     def _evaluate(self, session: zenoh.Session, episodes: int) -> None:
         exp = self.ctx.experiment

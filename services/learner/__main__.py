@@ -3,23 +3,28 @@
 
 from __future__ import annotations
 
-from services.runtime import service_main
+import argparse
+
+from hddpg.entry import run_entry
+from services.runtime import Service, ServiceContext, StopSignal, service_main
+
+
+def build(ctx: ServiceContext, stop: StopSignal) -> Service:
+    from services.learner.service import LearnerService  # torch: only when it runs
+
+    return LearnerService(ctx, stop)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--no-replay",
+        action="store_true",
+        help="resume from the newest checkpoint without its replay file (replay refills "
+        "from the simulators): for a run whose replay files are damaged",
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
-    def build(ctx, stop):
-        from services.learner.service import LearnerService
-
-        return LearnerService(ctx, stop)
-
-    def add_arguments(parser):
-        parser.add_argument(
-            "--no-replay",
-            action="store_true",
-            help="resume from the newest checkpoint without its replay file (replay refills "
-            "from the simulators): for a run whose replay files are damaged",
-        )
-
     return service_main(
         "learner",
         "The learner: replay, rate limiter, all networks, weights, checkpoints. "
@@ -31,6 +36,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from hddpg.cli import run_entry
-
     raise SystemExit(run_entry(main))

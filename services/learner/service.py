@@ -28,7 +28,6 @@ import os
 import queue
 import time
 from pathlib import Path
-from typing import Any
 
 import torch
 import zenoh
@@ -49,16 +48,16 @@ from services.board import Board, health_scalars, learner_scalars
 from services.learner.checkpoint import VersionReservation, load_newest, save_checkpoint
 from services.learner.core import LearnerCore
 from services.runtime import (
+    Declared,
     Members,
     MetricsReporter,
     RateMeter,
     Rejects,
+    Service,
     ServiceContext,
     StopSignal,
-    close_session,
     decode_or_count,
     derive_seed,
-    open_service_session,
 )
 
 log = logging.getLogger("learner")
@@ -78,9 +77,11 @@ def default_torch_threads() -> int:
     return max(1, (os.cpu_count() or 2) - 1)
 
 
-class LearnerService:
+class LearnerService(Service):
+    log = log
+
     def __init__(self, ctx: ServiceContext, stop: StopSignal) -> None:
-        self.ctx, self.stop = ctx, stop
+        super().__init__(ctx, stop)
         self.no_replay = bool(ctx.options.get("no_replay", False))
         exp = ctx.experiment
         self.settings = exp.learner
@@ -204,48 +205,40 @@ class LearnerService:
         except queue.Full:
             self.rejected_eval.count("queue_full")
 
-    # -- the loop ----------------------------------------------------------------------
-    def run(self) -> int:
+    # -- the service: what it declares, its loop ----------------------------------------
+    def declare(self, session: zenoh.Session, declared: Declared) -> None:
+        keys = self.ctx.keys
+        self.sims = declared.keep(Members(session, f"{keys.prefix}/alive/sim/*", self._on_sim))
+        self.weights_pub = declared.keep(LatchedPublisher(session, keys, "weights"))
+        self.control_pub = declared.keep(LatchedPublisher(session, keys, "control"))
+        self.status_pub = declared.keep(declare_publisher(session, "status", keys.status))
+        self.metrics = MetricsReporter(session, self.ctx, self.settings.metrics_period_s)
+        declared.keep(session.declare_subscriber(keys.all_experience, self._on_experience))
+        declared.keep(session.declare_subscriber(keys.all_eval, self._on_eval))
+        declared.keep(declare_alive(session, keys, "learner", self.ctx.instance))
+
+    def loop(self, session: zenoh.Session) -> None:
         ctx = self.ctx
-        session = open_service_session(ctx.session, self.stop, log)
-        if session is None:
-            log.info("stopped before its Zenoh session opened")
-            return 0
-        declared: list[Any] = []
-        try:
-            keys = ctx.keys
-            self.sims = Members(session, f"{keys.prefix}/alive/sim/*", self._on_sim)
-            declared.append(self.sims)
-            self.weights_pub = LatchedPublisher(session, keys, "weights")
-            self.control_pub = LatchedPublisher(session, keys, "control")
-            self.status_pub = declare_publisher(session, "status", keys.status)
-            self.metrics = MetricsReporter(session, ctx, self.settings.metrics_period_s)
-            declared += [self.weights_pub, self.control_pub, self.status_pub]
-            declared.append(session.declare_subscriber(keys.all_experience, self._on_experience))
-            declared.append(session.declare_subscriber(keys.all_eval, self._on_eval))
-            declared.append(declare_alive(session, keys, "learner", ctx.instance))
-            log.info(
-                "learner %s of run %s: %s on %s, replay %d (min %d), U = %g, session %s",
-                ctx.instance,
-                ctx.run_id,
-                ctx.experiment.agent.algorithm,
-                self.core.learner.device,
-                self.core.replay.capacity,
-                self.core.rate.min_size,
-                self.core.rate.updates_per_insert,
-                ctx.session.describe(),
-            )
-            self._publish_weights(restored=self.republish_restored)
-            self._publish_control(force=True)
-            self._publish_status(force=True)
-            while not self.stop.is_set():
-                self._step()
-            self._shutdown()
-        finally:
-            close_session(session, declared)
-            self.board.close()
-        log.info("stopped")
-        return 0
+        log.info(
+            "learner %s of run %s: %s on %s, replay %d (min %d), U = %g, session %s",
+            ctx.instance,
+            ctx.run_id,
+            ctx.experiment.agent.algorithm,
+            self.core.learner.device,
+            self.core.replay.capacity,
+            self.core.rate.min_size,
+            self.core.rate.updates_per_insert,
+            ctx.session.describe(),
+        )
+        self._publish_weights(restored=self.republish_restored)
+        self._publish_control(force=True)
+        self._publish_status(force=True)
+        while not self.stop.is_set():
+            self._step()
+        self._shutdown()
+
+    def release(self) -> None:
+        self.board.close()
 
     def _step(self) -> None:
         core = self.core

@@ -10,7 +10,8 @@ import os
 import re
 import socket
 
-from services.runtime import service_main
+from hddpg.entry import run_entry
+from services.runtime import Service, ServiceContext, StopSignal, service_main
 
 
 def default_sim_id() -> str:
@@ -19,12 +20,13 @@ def default_sim_id() -> str:
     return f"{host}-{os.getpid()}"
 
 
+def build(ctx: ServiceContext, stop: StopSignal) -> Service:
+    from services.sim.service import SimService  # torch, pybullet: only when it runs
+
+    return SimService(ctx, stop)
+
+
 def main(argv: list[str] | None = None) -> int:
-    def build(ctx, stop):
-        from services.sim.service import SimService
-
-        return SimService(ctx, stop)
-
     return service_main(
         "sim",
         "A simulator: steps one environment with the latest weights and streams experience "
@@ -37,6 +39,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from hddpg.cli import run_entry
-
     raise SystemExit(run_entry(main))

@@ -2,7 +2,10 @@
 experience to the learner (PROTOCOL.md §Writing your own simulator, done our way).
 
 Per process: one env (``services.sim.make_env``), one policy of the experiment's
-algorithm (``agents.registry``), one ``ExperienceRecorder``. Acting follows the thesis:
+algorithm (``agents.registry``), one ``ExperienceRecorder``, stepped by the
+``ActingLoop`` of ``services.sim.loop`` (no Zenoh there); this module gives it its
+Zenoh-backed seams — ``InboxWeights``, ``CreditSink``, ``ControlInbox``. Acting follows
+the thesis:
 
 - multi-DDPG: the policy's actors take turns, one per episode (Algorithm 4.1);
 - h-DDPG: the meta critic picks the actor ε-greedily at every step (Algorithm 5.1);
@@ -28,47 +31,172 @@ import contextlib
 import logging
 import threading
 import time
-from collections import Counter, deque
-from typing import Any
+from collections.abc import Callable
 
-import numpy as np
 import torch
 import zenoh
 
+from agents.core import Policy
 from agents.registry import algorithm
 from hddpg.errors import HddpgError
 from protocol.backpressure import CreditGate
 from protocol.codec import encode
 from protocol.errors import ProtocolError
-from protocol.messages import ExplorationControl, LearnerStatus
+from protocol.limits import Limits
+from protocol.messages import ExperienceBatch, ExplorationControl, LearnerStatus
 from protocol.recorder import ExperienceRecorder
 from protocol.streams import declare_alive, declare_publisher, get_latest, has_subscribers
 from services.board import Board, sim_scalars
 from services.inbox import Latest, WeightsInbox, weights_shapes
 from services.runtime import (
+    Declared,
     Members,
     MetricsReporter,
     RateMeter,
     Rejects,
+    Service,
     ServiceContext,
     StopSignal,
-    close_session,
     decode_or_count,
     derive_seed,
-    open_service_session,
 )
+from services.sim.loop import ActingLoop, Control, Step, first_episode_seeded
 from services.sim.registry import make_env
-from services.sim.stepping import act_and_record
 
 log = logging.getLogger("sim")
 
 RETRY_LATEST_S = 2.0
-RETURNS_WINDOW = 20
+REPAIR_AFTER_S = 1.0
+"""A status naming newer weights than the inbox got for this long: a missed put."""
 
 
-class SimService:
+# ------------------------------------------------------------ the loop's Zenoh seams
+
+
+class InboxWeights:
+    """Weights from the ``weights`` stream (the inbox, decoded on Zenoh's thread),
+    repaired by a ``get`` of ``weights/latest`` when the learner's status has named a
+    newer version than the inbox holds for ``REPAIR_AFTER_S``."""
+
+    def __init__(
+        self, inbox: WeightsInbox, gate: CreditGate, session: zenoh.Session, latest_key: str
+    ) -> None:
+        self.inbox, self.gate, self.session, self.latest_key = inbox, gate, session, latest_key
+        self._behind_since: float | None = None
+
+    def load_newest(self, policy: Policy) -> int:
+        if self.inbox.load_into(policy) is None:
+            self._repair(policy)
+        return self.inbox.version
+
+    def _repair(self, policy: Policy) -> None:
+        status = self.gate.status
+        if status is None or status.weights_version <= self.inbox.version:
+            self._behind_since = None
+            return
+        now = time.monotonic()
+        if self._behind_since is None:
+            self._behind_since = now
+        elif now - self._behind_since > REPAIR_AFTER_S:
+            self._behind_since = None
+            self.inbox.fetch(self.session, self.latest_key, timeout_s=RETRY_LATEST_S)
+            self.inbox.load_into(policy)
+
+
+class CreditSink:
+    """Experience to ``experience/<sim>`` within this simulator's share of the credit of
+    the latest LearnerStatus (``CreditGate``); ``idle`` runs while it waits for more
+    (the service's metrics keep flowing)."""
+
+    def __init__(
+        self,
+        gate: CreditGate,
+        cond: threading.Condition,
+        publisher: zenoh.Publisher,
+        limits: Limits,
+        idle: Callable[[], None],
+    ) -> None:
+        self.gate, self.cond, self.publisher, self.limits = gate, cond, publisher, limits
+        self.idle = idle
+
+    def may_step(self, pending: int) -> bool:
+        """Its share covers what it holds plus one more step."""
+        with self.cond:
+            return self.gate.allowance > pending
+
+    def wait(self, pending: int) -> None:
+        with self.cond:
+            if self.gate.allowance <= pending:
+                self.cond.wait(0.1)  # a status notifies
+        self.idle()
+
+    def accepting(self) -> bool:
+        """While no learner subscribes (it is restarting, or the router is away) nothing
+        is put — Zenoh would drop it unseen — and the recorder keeps it: it is bounded
+        by this simulator's credit, which stops the stepping when used up or stale."""
+        return has_subscribers(self.publisher)
+
+    def send(self, batch: ExperienceBatch) -> None:
+        self.publisher.put(encode(batch, self.limits))
+        with self.cond:
+            self.gate.sent(len(batch))
+        log.debug("sent seq %d: %d transitions", batch.seq, len(batch))
+
+
+class ControlInbox:
+    """ExplorationControl from ``control/exploration``: checked and handed over on
+    Zenoh's thread, taken at the next episode; a stale version is refused and counted."""
+
+    def __init__(self, n_actors: int, limits: Limits, rejects: Rejects) -> None:
+        self.n_actors, self.limits, self.rejects = n_actors, limits, rejects
+        self.latest = Latest()
+        self.version = 0
+        """The version of the control the policy took last (0: none yet)."""
+        self._before = 0
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        msg = decode_or_count(sample, ExplorationControl, self.limits, self.rejects, self._check)
+        if msg is not None:
+            self.offer(msg)
+
+    def _check(self, msg: ExplorationControl) -> None:
+        """σ for every actor (or one for all, or none: no OU noise); else refused here,
+        on Zenoh's thread, rather than failing in the policy at the next episode."""
+        n = self.n_actors
+        if msg.sigma and len(msg.sigma) not in (1, n):
+            raise ProtocolError("ExplorationControl.sigma", f"0, 1 or {n} values", len(msg.sigma))
+
+    def offer(self, msg: ExplorationControl) -> None:
+        with self.latest.cond:
+            held = self.latest.value.version if self.latest.value is not None else 0
+            known = max(held, self.version)
+            self.latest.offer(msg, msg.version > known)
+        if msg.version < known:
+            self.rejects.count("stale", f"control version {msg.version} < newest {known}")
+
+    def take(self, env_steps: int) -> Control | None:
+        with self.latest.cond:
+            msg = self.latest.take()
+            if msg is None:
+                return None
+            self._before, self.version = self.version, msg.version
+        return Control(tuple(msg.sigma) or None, msg.epsilon, msg.version)
+
+    def refused(self, control: Control, error: HddpgError) -> None:
+        """What ``_check`` cannot see: the policy keeps the last one."""
+        with self.latest.cond:
+            self.version = self._before
+        self.rejects.count("ExplorationControl", error)
+
+
+# ------------------------------------------------------------ the service
+
+
+class SimService(Service):
+    log = log
+
     def __init__(self, ctx: ServiceContext, stop: StopSignal) -> None:
-        self.ctx, self.stop = ctx, stop
+        super().__init__(ctx, stop)
         exp = ctx.experiment
         self.settings = exp.sim
         self.sim_id = ctx.instance
@@ -84,24 +212,12 @@ class SimService:
         self.gate = CreditGate()
         self.gate_lock = threading.Condition()
         self.weights = WeightsInbox(log, exp.limits, weights_shapes(self.policy))
-        self.control = Latest()
-        self.control_version = 0
         self.rejects = Rejects(log, "message")
-        self.steps = 0
-        self.episodes = 0
-        self.batches = 0
-        self.transitions_sent = 0
-        self.credit_wait_s = 0.0
-        self.events: Counter[str] = Counter()
-        self.returns: deque[float] = deque(maxlen=RETURNS_WINDOW)
-        self.sigma: tuple[float, ...] = ()
-        self.epsilon: float | None = None
+        self.control = ControlInbox(self.policy.n_actors, exp.limits, self.rejects)
         self._steps_meter = RateMeter()
-        self._status_behind_since: float | None = None
         self.board = Board.of_service(ctx)
         """TensorBoard files: returns and steps/s at the global episode (services/board.py)."""
 
-    # -- Zenoh callbacks ---------------------------------------------------------------
     def _on_status(self, sample: zenoh.Sample) -> None:
         msg = decode_or_count(sample, LearnerStatus, self.ctx.experiment.limits, self.rejects)
         if msg is None:
@@ -110,73 +226,59 @@ class SimService:
             self.gate.on_status(msg, alive_sims=max(1, self.members.count()))
             self.gate_lock.notify_all()
 
-    def _on_control(self, sample: zenoh.Sample) -> None:
-        limits = self.ctx.experiment.limits
-        msg = decode_or_count(sample, ExplorationControl, limits, self.rejects, self._check_control)
-        if msg is not None:
-            self._offer_control(msg)
-
-    def _check_control(self, msg: ExplorationControl) -> None:
-        """σ for every actor (or one for all, or none: no OU noise); else refused here,
-        on Zenoh's thread, rather than failing in the policy at the next episode."""
-        n = self.policy.n_actors
-        if msg.sigma and len(msg.sigma) not in (1, n):
-            raise ProtocolError("ExplorationControl.sigma", f"0, 1 or {n} values", len(msg.sigma))
-
-    def _offer_control(self, msg: ExplorationControl) -> None:
-        with self.control.cond:
-            held = self.control.value.version if self.control.value is not None else 0
-            known = max(held, self.control_version)
-            self.control.offer(msg, msg.version > known)
-        if msg.version < known:
-            self.rejects.count("stale", f"control version {msg.version} < newest {known}")
-
-    # -- the loop ----------------------------------------------------------------------
-    def run(self) -> int:
-        ctx = self.ctx
-        keys = ctx.keys
-        session = open_service_session(ctx.session, self.stop, log)
-        if session is None:
-            self.env.close()
-            log.info("stopped before its Zenoh session opened")
-            return 0
-        declared: list[Any] = []
-        try:
-            self.members = Members(session, f"{keys.prefix}/alive/sim/*")
-            declared.append(self.members)
-            declared.append(declare_alive(session, keys, "sim", self.sim_id))
-            self.publisher = declare_publisher(session, "experience", keys.experience(self.sim_id))
-            declared.append(self.publisher)
-            declared.append(session.declare_subscriber(keys.status, self._on_status))
-            declared.append(session.declare_subscriber(keys.weights, self.weights.on_sample))
-            declared.append(session.declare_subscriber(keys.control, self._on_control))
-            self.metrics = MetricsReporter(session, ctx, self.settings.metrics_period_s)
-            log.info(
-                "sim %s of run %s: %s on %s, seed %d, incarnation %d, session %s",
-                self.sim_id,
-                ctx.run_id,
-                ctx.experiment.agent.algorithm,
-                ctx.experiment.env.scenario,
-                self.seed,
-                self.recorder.incarnation,
-                ctx.session.describe(),
-            )
-            if self._first_weights(session):
-                self._loop(session)
-            self._flush()
-            self._publish_metrics()
-        finally:
-            close_session(session, declared)
-            self.env.close()
-            self.board.close()
-        log.info(
-            "stopped after %d steps, %d episodes; %d transitions sent in %d batches",
-            self.steps,
-            self.episodes,
-            self.transitions_sent,
-            self.batches,
+    def declare(self, session: zenoh.Session, declared: Declared) -> None:
+        keys = self.ctx.keys
+        self.members = declared.keep(Members(session, f"{keys.prefix}/alive/sim/*"))
+        declared.keep(declare_alive(session, keys, "sim", self.sim_id))
+        self.publisher = declared.keep(
+            declare_publisher(session, "experience", keys.experience(self.sim_id))
         )
-        return 0
+        declared.keep(session.declare_subscriber(keys.status, self._on_status))
+        declared.keep(session.declare_subscriber(keys.weights, self.weights.on_sample))
+        declared.keep(session.declare_subscriber(keys.control, self.control.on_sample))
+        self.metrics = MetricsReporter(session, self.ctx, self.settings.metrics_period_s)
+        self.acting = ActingLoop(
+            self.env,
+            self.policy,
+            self.recorder,
+            weights=InboxWeights(self.weights, self.gate, session, keys.weights_latest),
+            sink=CreditSink(
+                self.gate,
+                self.gate_lock,
+                self.publisher,
+                self.ctx.experiment.limits,
+                idle=self._metrics_if_due,
+            ),
+            control=self.control,
+            reset_seed=first_episode_seeded(self.seed),
+            batch_size=self.settings.batch_size,
+        )
+
+    def loop(self, session: zenoh.Session) -> None:
+        ctx = self.ctx
+        log.info(
+            "sim %s of run %s: %s on %s, seed %d, incarnation %d, session %s",
+            self.sim_id,
+            ctx.run_id,
+            ctx.experiment.agent.algorithm,
+            ctx.experiment.env.scenario,
+            self.seed,
+            self.recorder.incarnation,
+            ctx.session.describe(),
+        )
+        if self._first_weights(session):
+            self.acting.run(self.stop.is_set, self._after_step)
+        self._flush()
+        self._publish_metrics()
+
+    def release(self) -> None:
+        self.env.close()
+        self.board.close()
+
+    def farewell(self) -> str:
+        a = self.acting
+        return (f"stopped after {a.steps} steps, {a.episodes} episodes; "
+                f"{a.transitions_sent} transitions sent in {a.batches} batches")  # fmt: skip
 
     def _first_weights(self, session: zenoh.Session) -> bool:
         """Wait for the learner's weights (and control) before the first step."""
@@ -199,152 +301,56 @@ class SimService:
         with contextlib.suppress(ProtocolError):
             msg = get_latest(session, keys.control_latest, ExplorationControl, timeout_s=2.0)
             if msg is not None:
-                self._offer_control(msg)
+                self.control.offer(msg)
         log.info("acting on weights version %d", self.weights.version)
         return True
 
-    def _loop(self, session: zenoh.Session) -> None:
-        obs: Any = None
-        ep_return, ep_steps = 0.0, 0
-        while not self.stop.is_set():
-            if obs is None:
-                obs = self._begin_episode()
-                ep_return, ep_steps = 0.0, 0
-            self._swap_weights(session)
-            if not self._wait_for_credit():
-                break
-            step = act_and_record(
-                self.env, self.policy, self.recorder, obs, weights_version=self.weights.version
-            )
-            self.steps += 1
-            ep_steps += 1
-            ep_return += step.reward
-            if step.info["event"] is not None:
-                self.events[step.info["event"]] += 1
-            obs = step.obs
-            if step.done:
-                self.episodes += 1
-                self.returns.append(ep_return)
-                self.board.scalars(
-                    self.global_episode(),
-                    {"sim/episode_return": ep_return, "sim/episode_steps": ep_steps},
-                )
-                obs = None
-            if step.done or self.recorder.pending >= self.settings.batch_size:
-                self._send()
-            if self.metrics.due():
-                self._publish_metrics()
-
-    def _begin_episode(self) -> Any:
-        control = self.control.take()
-        if control is not None:
-            try:
-                self.policy.set_exploration(sigma=control.sigma or None, epsilon=control.epsilon)
-            except HddpgError as e:  # (what _check_control cannot see): keep the last one
-                self.rejects.count("ExplorationControl", e)
-            else:
-                self.control_version = control.version
-                self.sigma, self.epsilon = tuple(control.sigma), control.epsilon
-        seed = self.seed if self.episodes == 0 else None
-        obs, _ = self.env.reset(seed=seed)
-        self.policy.begin_episode()
-        self.recorder.begin_episode(obs)
-        return obs
-
-    def _swap_weights(self, session: zenoh.Session) -> None:
-        if self.weights.load_into(self.policy) is not None:
-            return
-        status = self.gate.status
-        if status is None or status.weights_version <= self.weights.version:
-            self._status_behind_since = None
-            return
-        now = time.monotonic()
-        if self._status_behind_since is None:
-            self._status_behind_since = now
-        elif now - self._status_behind_since > 1.0:  # a missed put: repair it with a get
-            self._status_behind_since = None
-            self.weights.fetch(session, self.ctx.keys.weights_latest, timeout_s=RETRY_LATEST_S)
-            self.weights.load_into(self.policy)
-
-    def _wait_for_credit(self) -> bool:
-        """Block until this simulator may take one more step (its share of the credit
-        covers what it holds plus that step); publish what it holds when that is full."""
-        t = time.monotonic()
-        with self.gate_lock:
-            while not self.stop.is_set():
-                if self.gate.allowance > self.recorder.pending:
-                    break
-                if self.recorder.pending:
-                    self.gate_lock.release()
-                    try:
-                        sent = self._send()
-                    finally:
-                        self.gate_lock.acquire()
-                    if sent:
-                        continue
-                self.gate_lock.wait(0.1)
-                if self.metrics.due():
-                    self.gate_lock.release()
-                    try:
-                        self._publish_metrics()
-                    finally:
-                        self.gate_lock.acquire()
-        self.credit_wait_s += time.monotonic() - t
-        return not self.stop.is_set()
-
-    def _send(self) -> bool:
-        """Publish what the recorder holds as one batch; whether anything went out.
-
-        While no learner subscribes (it is restarting, or the router is away) nothing is
-        put — Zenoh would drop it unseen — and the recorder keeps it: it is bounded by
-        this simulator's credit, which stops the stepping when used up or stale.
-        """
-        if not self.recorder.pending or not has_subscribers(self.publisher):
-            return False
-        batch = self.recorder.take()
-        if batch is None:
-            return False
-        self.publisher.put(encode(batch, self.ctx.experiment.limits))
-        with self.gate_lock:
-            self.gate.sent(len(batch))
-        self.batches += 1
-        self.transitions_sent += len(batch)
-        log.debug("sent seq %d: %d transitions", batch.seq, len(batch))
-        return True
+    def _after_step(self, step: Step) -> None:
+        if step.done:
+            episode = {"sim/episode_return": step.episode_return,
+                       "sim/episode_steps": step.episode_steps}  # fmt: skip
+            self.board.scalars(self.global_episode(), episode)
+        self._metrics_if_due()
 
     def _flush(self) -> None:
         """Send what is held (at shutdown: a bounded overshoot of less than one batch)."""
         with contextlib.suppress(Exception):
-            self._send()
+            self.acting.send()
         if self.recorder.pending:
             log.warning("%d transitions not sent: no learner subscribed", self.recorder.pending)
 
+    def _metrics_if_due(self) -> None:
+        if self.metrics.due():
+            self._publish_metrics()
+
     def _publish_metrics(self) -> None:
+        a = self.acting
         counters = {
-            "env_steps": self.steps,
-            "episodes": self.episodes,
-            "batches_sent": self.batches,
-            "transitions_sent": self.transitions_sent,
-            "credit_wait_s": self.credit_wait_s,
+            "env_steps": a.steps,
+            "episodes": a.episodes,
+            "batches_sent": a.batches,
+            "transitions_sent": a.transitions_sent,
+            "credit_wait_s": a.wait_s,
             "weights_rejected": self.weights.rejects.total(),
             "rejected": self.rejects.total(),
-            **{f"events.{k}": v for k, v in self.events.items()},
+            **{f"events.{k}": v for k, v in a.events.items()},
             **self.weights.rejects.as_counters("weights_rejected"),
             **self.rejects.as_counters("rejected"),
         }
-        returns = list(self.returns)
+        exploration = a.exploration
+        sigma = (exploration.sigma or ()) if exploration is not None else ()
         gauges: dict[str, float | None] = {
-            "env_steps_per_s": self._steps_meter.rate(self.steps),
+            "env_steps_per_s": self._steps_meter.rate(a.steps),
             "weights_version": self.weights.version,
             "weights_update_count": self.weights.update_count,
             "weights_checksum": self.weights.checksum,
             "pending_transitions": self.recorder.pending,
-            "control_version": self.control_version,
-            "return_mean": float(np.mean(returns)) if returns else None,
+            "control_version": self.control.version,
+            "return_mean": a.return_mean(),
             "credit": self.gate.allowance,
             "alive_sims": self.members.count(),
-            "epsilon": self.epsilon,
-            **{f"sigma_{g}": s for g, s in enumerate(self.sigma)},
+            "epsilon": exploration.epsilon if exploration is not None else None,
+            **{f"sigma_{g}": s for g, s in enumerate(sigma)},
         }
         self.metrics.publish(counters, gauges)
         self.board.scalars(self.global_episode(), sim_scalars(counters, gauges))

@@ -338,6 +338,6 @@ def skills_figure(path: Path) -> Path:
 
 
 if __name__ == "__main__":
-    from hddpg.cli import run_entry
+    from hddpg.entry import run_entry
 
     raise SystemExit(run_entry(main))

@@ -243,7 +243,6 @@ def parse_command(argv: list[str]) -> argparse.Namespace:
     """
     assert argv[0] == "hddpg", f"not an hddpg command: {argv}"
     name, rest = cli.resolve(argv[1:])
-    module = importlib.import_module(cli.COMMANDS[name][0])
     original = argparse.ArgumentParser.parse_args
 
     def capture(self: argparse.ArgumentParser, args=None, namespace=None):
@@ -252,7 +251,7 @@ def parse_command(argv: list[str]) -> argparse.Namespace:
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(argparse.ArgumentParser, "parse_args", capture)
         try:
-            module.main(rest)
+            cli.COMMANDS[name].main(rest)
         except _ParsedError as parsed:
             return parsed.namespace
         except SystemExit as e:
