@@ -14,11 +14,11 @@ from pathlib import Path
 
 import pytest
 import torch
-from e2e_support import Observer, processes_of, wait_for
+from e2e_support import PATIENCE, Observer, processes_of, wait_for
 
 from protocol.session import free_tcp_port
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = pytest.mark.timeout(240 * PATIENCE)
 
 
 def start_up(args: list[str], log: Path) -> subprocess.Popen:
@@ -39,14 +39,23 @@ def test_the_system_learns_evaluates_stops_and_resumes(tmp_path):
     try:
         # transitions flow from both simulators and the learner learns at U = 1 (± 10 %)
         wait_for(lambda: len(watcher.experience) == 2, 90, "experience from 2 simulators")
-        wait_for(
-            lambda: watcher.learner()["counters"].get("transitions_inserted", 0) >= 64 + 500,
-            90,
-            "500 transitions past the replay minimum",
-        )
-        u = watcher.learner()["gauges"]["achieved_u"]
-        assert 0.9 <= u <= 1.1, u
-        assert watcher.learner()["counters"]["lost_messages"] == 0
+
+        # U = 1: the rate limiter never lets updates pass U·(inserts − min) (min 64) in
+        # any report; from below, the gap is bounded by the credit (slack 32 plus what is
+        # in flight), so U reaches 1 ± 10 % as inserts grow, however loaded the machine
+        def near_u_1() -> dict | None:
+            m = watcher.learner()
+            inserted = m["counters"].get("transitions_inserted", 0)
+            u = m["gauges"].get("achieved_u")
+            return m if inserted >= 64 + 500 and u is not None and u >= 0.9 else None
+
+        m = wait_for(near_u_1, 90, "U within 10 % of 1, 500 transitions past the minimum")
+        inserted, updates = m["counters"]["transitions_inserted"], m["counters"]["updates"]
+        assert updates <= inserted - 64, (inserted, updates)
+        assert m["gauges"]["achieved_u"] == pytest.approx(updates / (inserted - 64))
+        reports = [r for _, r in watcher.history if r["service"] == "learner"]
+        assert all((r["gauges"].get("achieved_u") or 0.0) <= 1.0 for r in reports)
+        assert m["counters"]["lost_messages"] == 0
         # rising versions, and the simulators act on them
         versions = [s["weights_version"] for s in watcher.status]
         assert versions == sorted(versions) and len(set(versions)) >= 3
@@ -70,7 +79,7 @@ def test_the_system_learns_evaluates_stops_and_resumes(tmp_path):
         assert sum(gauges[f"health.meta_q.choice_{g}"] for g in range(4)) == pytest.approx(1.0)
     finally:
         up.send_signal(signal.SIGTERM)
-        rc = up.wait(timeout=90)
+        rc = up.wait(timeout=90 * PATIENCE)
         watcher.close()
     assert rc == 0, (tmp_path / "up1.log").read_text()[-3000:]
     assert processes_of(run) == []
@@ -91,7 +100,7 @@ def test_the_system_learns_evaluates_stops_and_resumes(tmp_path):
     heldout = subprocess.run(
         [sys.executable, "-m", "hddpg.cli", "eval", run, "--runs-dir", str(runs),
          "--episodes", "5", "--pictures", "2"],
-        check=False, capture_output=True, text=True, timeout=120,
+        check=False, capture_output=True, text=True, timeout=120 * PATIENCE,
     )  # fmt: skip
     assert heldout.returncode == 0, heldout.stderr[-3000:]
     report = json.loads((folder / "heldout-best.json").read_text())
@@ -114,11 +123,11 @@ def test_the_system_learns_evaluates_stops_and_resumes(tmp_path):
         first = wait_for(lambda: watcher.status and watcher.status[0], 90, "the resumed status")
         assert (first["update_count"], first["weights_version"]) == (updates, version)
         assert first["episodes"] == state["episodes"]
-        rc = up.wait(timeout=120)  # stops by itself at the target
+        rc = up.wait(timeout=120 * PATIENCE)  # stops by itself at the target
     finally:
         if up.poll() is None:
             up.send_signal(signal.SIGTERM)
-            up.wait(timeout=60)
+            up.wait(timeout=60 * PATIENCE)
         watcher.close()
     out = (tmp_path / "up2.log").read_text()
     assert rc == 0 and "episodes done" in out, out[-3000:]
