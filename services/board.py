@@ -46,6 +46,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import signal
 import subprocess
 import sys
 from collections.abc import Mapping
@@ -240,10 +241,25 @@ def main(argv: list[str] | None = None) -> int:
         raise ConfigError("board: tensorboard is not installed (pip install tensorboard)") from None
     shown = ", ".join(args.runs) if args.runs else f"every run in {args.runs_dir}"
     print(f"hddpg board: {shown} on http://{args.host}:{args.port}/ (Ctrl-C stops)", flush=True)
-    try:
-        return subprocess.call(command)
-    except KeyboardInterrupt:
-        return 0
+    return serve(command)
+
+
+def serve(command: list[str]) -> int:
+    """Run TensorBoard until it exits or this process is asked to stop (SIGINT, SIGTERM);
+    the handlers are set explicitly because a process started in the background of a
+    shell inherits SIGINT ignored, and Ctrl-C or ``kill -INT`` must still stop both."""
+    child = subprocess.Popen(command)
+    stopped = False
+
+    def stop(_signum: int, _frame: object) -> None:
+        nonlocal stopped
+        stopped = True
+        child.terminate()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, stop)
+    code = child.wait()
+    return 0 if stopped else code
 
 
 if __name__ == "__main__":
