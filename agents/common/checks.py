@@ -45,17 +45,5 @@ def action_layer(cfg: Any, layer: str, hidden: str) -> None:
     require(0 <= v < n, _key(cfg, layer), f"an index into {hidden} (0..{n - 1})", v)
 
 
-def loop_and_action_settings(cfg: Any) -> None:
-    """The fields every algorithm config shares: sensor scales, loop settings, and (for the
-    continuous-action ones) the action and OU settings."""
-    scale = cfg.sensor_scale
-    require(all(x > 0 for x in scale), _key(cfg, "sensor_scale"), "positive scales", scale)
-    positive(cfg, "updates_per_step", "replay_capacity", "batch_size")
-    non_negative(cfg, "learning_starts")
-    if hasattr(cfg, "ou_theta"):
-        positive(cfg, "action_dim", "action_max")
-        non_negative(cfg, "ou_theta", "ou_dt")
-
-
 def _key(cfg: Any, name: str) -> str:
     return f"{type(cfg).__name__}.{name}"

@@ -1,7 +1,9 @@
 """DDPG settings. Defaults: Lillicrap et al.'s hyper-parameters as the thesis uses them
 (§3.5: "we use all the hyper-parameters proposed by Lillicrap et al."), and the proposed
 network with the sharing variant the thesis keeps after §3.6.1 (critic-only updates of
-the shared conv part) and sensor fusion (§3.6.2)."""
+the shared conv part) and sensor fusion (§3.6.2). The replay, update-rate, sensor-scale,
+action and OU θ/μ/dt settings are ``agents.common.config``'s (Lillicrap's too); OU σ 0.2
+is Lillicrap's."""
 
 from __future__ import annotations
 
@@ -9,14 +11,14 @@ from dataclasses import dataclass
 from typing import Literal
 
 from agents.common import checks
-from agents.common.spec import THESIS_ACTION_MAX
+from agents.common.config import ContinuousActionConfig
 
 Network = Literal["proposed", "original_cnn"]
 Sharing = Literal["critic_only", "co_trained", "none"]
 
 
 @dataclass(frozen=True)
-class DDPGConfig:
+class DDPGConfig(ContinuousActionConfig):
     """One DDPG agent: one actor, one critic.
 
     ``reward`` picks what the agent learns from: ``"task"`` = one basic task's reward,
@@ -39,27 +41,15 @@ class DDPGConfig:
     actor_l2: float = 0.0
     gamma: float = 0.99
     tau: float = 1e-3
-    batch_size: int = 64
-    ou_theta: float = 0.15
     ou_sigma: float = 0.2
-    ou_mu: float = 0.0
-    ou_dt: float = 1.0
-    noise_units: Literal["thesis", "normalized"] = "thesis"
-    action_dim: int = 2
-    action_max: float = THESIS_ACTION_MAX
-    sensor_scale: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 5.0, 5.0)
     reward: Literal["task", "meta"] = "task"
     task_index: int = 0
-    replay_capacity: int = 1_000_000
-    learning_starts: int = 1_000
-    updates_per_step: float = 1.0
-    seed: int = 0
 
     n_actors = 1
     balanced = False
 
     def __post_init__(self) -> None:
-        checks.loop_and_action_settings(self)
+        super().__post_init__()
         checks.positive(self, "critic_lr", "actor_lr", "tau")
         checks.non_negative(self, "critic_l2", "actor_l2", "ou_sigma", "mlpconv_perceptrons")
         checks.non_negative(self, "task_index")

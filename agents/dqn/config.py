@@ -8,6 +8,8 @@ Adapted: the durations, scaled by 1/10 to a problem of at most 5000 × 50 steps 
 of 50 M frames — ε annealed over 100 000 steps (paper: 1 M frames), replay start
 5 000 (50 000), target copy every 1 000 updates (10 000); the input is 64×64 with the
 sensors concatenated after the flattened convs (§5.5's fusion) instead of 84×84 Atari.
+The sensor scales and the seed are ``agents.common.config``'s; the minibatch, replay
+start and update rate are Mnih's, re-declared below.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from typing import Literal
 import numpy as np
 
 from agents.common import checks
+from agents.common.config import OffPolicyConfig
 
 FIXED_ACTIONS = np.array(
     [[1.18, 1.18], [-1.18, -1.18], [-0.29, 0.89], [0.89, -0.29]], dtype=np.float32
@@ -26,11 +29,10 @@ FIXED_ACTIONS = np.array(
 
 
 @dataclass(frozen=True)
-class DQNConfig:
+class DQNConfig(OffPolicyConfig):
     conv_channels: tuple[int, int, int] = (32, 64, 64)
     hidden: tuple[int, ...] = (512,)
     sensor_fusion: bool = True
-    sensor_scale: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 5.0, 5.0)
     lr: float = 0.00025
     rmsprop_decay: float = 0.95
     rmsprop_eps: float = 0.01
@@ -44,17 +46,15 @@ class DQNConfig:
     epsilon_anneal_steps: int = 100_000
     reward: Literal["meta", "task"] = "meta"
     task_index: int = 0
-    replay_capacity: int = 1_000_000
     learning_starts: int = 5_000
     updates_per_step: float = 0.25
-    seed: int = 0
 
     n_actors = len(FIXED_ACTIONS)
     action_dim = 2
     balanced = False
 
     def __post_init__(self) -> None:
-        checks.loop_and_action_settings(self)
+        super().__post_init__()
         checks.positive(self, "lr", "rmsprop_eps", "target_update_period")
         checks.non_negative(self, "l2", "epsilon_anneal_steps", "task_index")
         checks.unit_interval(self, "gamma", "rmsprop_decay", "epsilon_start", "epsilon_end")

@@ -6,17 +6,19 @@ from dataclasses import dataclass
 from typing import Literal
 
 from agents.common import checks
-from agents.common.spec import THESIS_ACTION_MAX
+from agents.common.config import ContinuousActionConfig, NoiseUnits
 
 
 @dataclass(frozen=True)
-class HDDPGConfig:
+class HDDPGConfig(ContinuousActionConfig):
     """Table 5-1: meta lr 0.0025 (ours 0.001, below), γ_m 0.99, basic lr 0.001, γ_b 0.9,
     actors lr 0.0001, l2 0.01, M 64, σ_init 0.12, σ_min 0.021, ε 1 → 0.1, S_max 50,
     E_max 5000, φ 0.001.
 
     The reward values of Table 5-1 (r_b = 1, meta reward 10) belong to the environment,
     which writes them into ``rewards`` and ``meta_reward``; they are not learner settings.
+    The replay, update-rate, sensor-scale, action and OU θ/μ/dt settings are
+    ``agents.common.config``'s (M 64 among them); ``noise_units`` is re-declared below.
 
     Departures from Table 5-1, each shown by a same-seed A/B (docs/REPRODUCTION.md; the
     thesis-literal settings run as ``configs/hddpg_approach_object_table51.toml``):
@@ -71,29 +73,18 @@ class HDDPGConfig:
     pixel_offset: float = 0.5
     meta_init: Literal["lillicrap", "he"] = "lillicrap"
     tau: float = 0.001
-    batch_size: int = 64
     balanced: bool = True
     ou_sigma_init: float = 0.12
     ou_sigma_min: float = 0.021
-    ou_theta: float = 0.15
-    ou_mu: float = 0.0
-    ou_dt: float = 1.0
-    noise_units: Literal["thesis", "normalized"] = "normalized"
+    noise_units: NoiseUnits = "normalized"
     epsilon_start: float = 1.0
     epsilon_end: float = 0.1
     epsilon_anneal_steps: int = 20_000
-    action_dim: int = 2
-    action_max: float = THESIS_ACTION_MAX
-    sensor_scale: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 5.0, 5.0)
     max_episodes: int = 5000
     max_episode_steps: int = 50
-    replay_capacity: int = 1_000_000
-    learning_starts: int = 1_000
-    updates_per_step: float = 1.0
-    seed: int = 0
 
     def __post_init__(self) -> None:
-        checks.loop_and_action_settings(self)
+        super().__post_init__()
         checks.positive(self, "n_actors", "meta_lr", "basic_lr", "actor_lr", "actor_lr_min")
         checks.positive(self, "tau", "max_episodes", "max_episode_steps", "basic_mlpconv_kernel")
         checks.non_negative(self, "meta_l2", "basic_l2", "actor_l2", "mlpconv_perceptrons")

@@ -6,15 +6,17 @@ from dataclasses import dataclass
 from typing import Literal
 
 from agents.common import checks
-from agents.common.spec import THESIS_ACTION_MAX
+from agents.common.config import ContinuousActionConfig
 
 
 @dataclass(frozen=True)
-class MultiDDPGConfig:
+class MultiDDPGConfig(ContinuousActionConfig):
     """G actors (one per basic task, in the env's ``task_names`` order) and one critic.
 
     Table 4-1: critic lr 0.001, γ 0.9, actors lr 0.0001, l2 0.01, M 64, OU σ 0.12,
-    E_max 5000, S_max 100, φ 0.001. OU θ is Lillicrap's 0.15 (the thesis gives none).
+    E_max 5000, S_max 100, φ 0.001. OU θ is Lillicrap's 0.15 (the thesis gives none);
+    it, the replay, update-rate, sensor-scale and action settings are
+    ``agents.common.config``'s.
 
     ``target_actor``: ``"iterative"`` is §4.2's one target actor g* chosen in turn for all
     heads; ``"own"`` (an ablation, not the thesis) bootstraps head g with actor g.
@@ -34,28 +36,16 @@ class MultiDDPGConfig:
     actor_l2: float = 0.0
     gamma: float = 0.9
     tau: float = 0.001
-    batch_size: int = 64
     balanced: bool = False
     actor_lr_annealing: bool = False
     actor_lr_min: float = 1e-5
     target_actor: Literal["iterative", "own"] = "iterative"
-    ou_theta: float = 0.15
     ou_sigma: float = 0.12
-    ou_mu: float = 0.0
-    ou_dt: float = 1.0
-    noise_units: Literal["thesis", "normalized"] = "thesis"
-    action_dim: int = 2
-    action_max: float = THESIS_ACTION_MAX
-    sensor_scale: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 5.0, 5.0)
     max_episodes: int = 5000
     max_episode_steps: int = 100
-    replay_capacity: int = 1_000_000
-    learning_starts: int = 1_000
-    updates_per_step: float = 1.0
-    seed: int = 0
 
     def __post_init__(self) -> None:
-        checks.loop_and_action_settings(self)
+        super().__post_init__()
         checks.positive(self, "n_actors", "critic_lr", "actor_lr", "tau", "actor_lr_min")
         checks.positive(self, "max_episodes", "max_episode_steps")
         checks.non_negative(self, "critic_l2", "actor_l2", "ou_sigma", "mlpconv_perceptrons")
