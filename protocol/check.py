@@ -36,6 +36,7 @@ from protocol.messages import (
     Metrics,
     Weights,
 )
+from protocol.reassembly import SequenceTracker
 from protocol.session import (
     add_session_arguments,
     open_session,
@@ -72,7 +73,7 @@ class Checker:
 
     def __post_init__(self) -> None:
         self._sent: dict[tuple[str, int], set[int]] = {}
-        self._next_seq: dict[tuple[str, int], int] = {}
+        self._sequences = SequenceTracker(max_sources=None)
         self._first_frame: dict[tuple[str, int], int] = {}
         self._versions: dict[str, int] = {}
 
@@ -161,20 +162,16 @@ class Checker:
         if batch.sim != sim:
             raise ProtocolError("ExperienceBatch.sim", f"{sim!r} as in the key", repr(batch.sim))
         source = (batch.sim, int(batch.incarnation))
-        expected = self._next_seq.get(source)
-        if expected is not None and batch.seq != expected:
-            if batch.seq < expected:
-                raise ProtocolError(
-                    "ExperienceBatch.seq",
-                    f"{expected} (next in sequence)",
-                    f"{batch.seq} (a repeat)",
-                )
-            counts.lost += batch.seq - expected
-            self.error(
-                f"experience/{sim}",
-                f"{batch.seq - expected} message(s) lost before seq {batch.seq}",
+        if self._sequences.repeats(source, batch.seq):
+            raise ProtocolError(
+                "ExperienceBatch.seq",
+                f"{self._sequences.expected(source)} (next in sequence)",
+                f"{batch.seq} (a repeat)",
             )
-        self._next_seq[source] = batch.seq + 1
+        lost = self._sequences.advance(source, batch.seq)
+        if lost:
+            counts.lost += lost
+            self.error(f"experience/{sim}", f"{lost} message(s) lost before seq {batch.seq}")
         sent = self._sent.setdefault(source, set())
         if len(batch.frame_ids):
             self._first_frame.setdefault(source, int(batch.frame_ids[0]))

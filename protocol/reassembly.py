@@ -2,12 +2,14 @@
 
 ``FrameStore`` keeps the most recent frames of every simulator in one preallocated
 ring (bounded memory, oldest evicted first) addressed by ``(source, frame id)``, where
-a source is ``(sim, incarnation)``. ``Reassembler`` feeds each ExperienceBatch's new
-frames into it, counts lost and duplicated messages by sequence number, and returns the
-batch's transitions with the k-frame stacks of s_t and s_t+1 rebuilt as
-``(n, k, H, W)`` uint8 images (oldest frame first, CONTRACTS.md).
+a source is ``(sim, incarnation)``. ``SequenceTracker`` follows each source's sequence
+numbers. ``Reassembler`` feeds each ExperienceBatch's new frames into the store, counts
+lost and duplicated messages with a tracker, and returns the batch's transitions with the
+k-frame stacks of s_t and s_t+1 rebuilt as ``(n, k, H, W)`` uint8 images (oldest frame
+first, CONTRACTS.md).
 
-The learner's replay can use ``FrameStore`` directly to keep each frame once. A store
+The learner's replay uses ``FrameStore`` directly to keep each frame once, and a
+``SequenceTracker`` as ``hddpg protocol check`` does. A store
 of capacity C keeps every frame still referenced by the last N transitions when
 C ≥ 2 · (N + (k − 1) · number of simulators): a transition brings at most two new
 frames (the reset frame and the next frame) and refers back at most k − 1 frames of its
@@ -18,11 +20,12 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Hashable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from itertools import repeat
 
 import numpy as np
 
+from hddpg.transitions import TransitionColumns
 from protocol.errors import ProtocolError
 from protocol.messages import ExperienceBatch
 
@@ -133,8 +136,10 @@ class FrameStore:
 
 
 @dataclass(frozen=True, eq=False)
-class Transitions:
-    """Reassembled transitions of one batch (names and dtypes of ``agents.common.batch.Batch``).
+class Transitions(TransitionColumns[np.ndarray]):
+    """Reassembled transitions of one batch: ``hddpg.transitions.TransitionColumns`` (the
+    columns ``agents.common.batch.Batch`` has too), and which simulator sent them, with
+    each transition's event, episode, step and weights version.
 
     ``image``/``next_image`` are ``(n, k, H, W)`` uint8 (oldest frame first), or None in
     the image-free variant. When every transition of the batch is kept, the other
@@ -143,35 +148,63 @@ class Transitions:
     """
 
     sim: str
-    image: np.ndarray | None
-    sensors: np.ndarray
-    action: np.ndarray
-    actor: np.ndarray
-    rewards: np.ndarray
-    meta_reward: np.ndarray
-    next_image: np.ndarray | None
-    next_sensors: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
     event: tuple[str | None, ...]
     episode: np.ndarray
     step: np.ndarray
     weights_version: np.ndarray
 
-    def __len__(self) -> int:
-        return int(self.sensors.shape[0])
+
+MAX_SOURCES = 4096
+"""Simulator incarnations whose sequence numbers a receiver remembers (oldest forgotten)."""
+
+
+class SequenceTracker:
+    """The next ``seq`` expected from each source ``(sim, incarnation)`` (PROTOCOL.md
+    §ExperienceBatch: 0 for an incarnation's first batch, then +1 per batch).
+
+    ``repeats(source, seq)`` says a batch comes again (or late, after a newer one); a
+    receiver drops it whole. Otherwise ``advance(source, seq)`` takes it as the source's
+    newest and returns how many batches were lost before it (0 for a source's first).
+    Every receiver of experience counts with one: the ``Reassembler``, the learner's
+    replay and ``hddpg protocol check``. ``next_seq`` holds the most recently heard
+    ``max_sources`` sources (None: all), in the order they were last heard.
+    """
+
+    def __init__(self, max_sources: int | None = MAX_SOURCES) -> None:
+        self.max_sources = max_sources
+        self.next_seq: OrderedDict[Source, int] = OrderedDict()
+
+    def expected(self, source: Source) -> int | None:
+        """The ``seq`` the next batch of ``source`` should carry; None if never heard."""
+        return self.next_seq.get(source)
+
+    def repeats(self, source: Source, seq: int) -> bool:
+        expected = self.next_seq.get(source)
+        return expected is not None and seq < expected
+
+    def advance(self, source: Source, seq: int) -> int:
+        """Take ``seq`` (not a repeat) as the newest of ``source``; the batches lost before it."""
+        expected = self.next_seq.get(source)
+        self.next_seq[source] = int(seq) + 1
+        self.next_seq.move_to_end(source)
+        if self.max_sources is not None:
+            while len(self.next_seq) > self.max_sources:
+                self.next_seq.popitem(last=False)
+        return 0 if expected is None else int(seq - expected)
 
 
 @dataclass
-class ReassemblyStats:
-    """Running counts; ``lost_messages`` counts sequence gaps after a source's first message."""
+class ReceiveStats:
+    """Running counts of a receiver of experience (the ``Reassembler``; the learner's
+    replay counts these and more): batches taken, transitions kept, batches lost (the
+    sequence gaps after a source's first batch) and repeated (dropped whole), and
+    transitions dropped because their frames were not held."""
 
     messages: int = 0
     transitions: int = 0
     lost_messages: int = 0
     duplicate_messages: int = 0
     missing_frame_transitions: int = 0
-    per_source_next_seq: OrderedDict[Source, int] = field(default_factory=OrderedDict)
 
 
 class Reassembler:
@@ -184,27 +217,22 @@ class Reassembler:
     a well-formed message.
     """
 
-    MAX_SOURCES = 4096
-
-    def __init__(self, frame_capacity: int = 10_000, frame_shape: tuple[int, int] | None = None):
+    def __init__(
+        self, frame_capacity: int = 10_000, frame_shape: tuple[int, int] | None = None
+    ) -> None:
         self.frames = FrameStore(frame_capacity, frame_shape)
-        self.stats = ReassemblyStats()
+        self.sequences = SequenceTracker()
+        self.stats = ReceiveStats()
 
     def ingest(self, batch: ExperienceBatch) -> Transitions:
         """Store the batch's frames and return its transitions with stacked images."""
         source: Source = (batch.sim, int(batch.incarnation))
         st = self.stats
-        expected = st.per_source_next_seq.get(source)
-        if expected is not None and batch.seq < expected:
+        if self.sequences.repeats(source, batch.seq):
             st.duplicate_messages += 1
             return self._select(batch, np.zeros(len(batch), dtype=bool), None, None)
         self.frames.put(source, batch.frame_ids, batch.frames)  # raises on a frame-shape change
-        if expected is not None:
-            st.lost_messages += batch.seq - expected
-        st.per_source_next_seq[source] = batch.seq + 1
-        st.per_source_next_seq.move_to_end(source)
-        while len(st.per_source_next_seq) > self.MAX_SOURCES:
-            st.per_source_next_seq.popitem(last=False)
+        st.lost_messages += self.sequences.advance(source, batch.seq)
         st.messages += 1
         n, k = len(batch), batch.frame_stack
         if n == 0 or k == 0:

@@ -16,6 +16,7 @@ import torch
 
 from agents.common.spec import ObsSpec
 from hddpg.errors import HddpgError
+from hddpg.transitions import TransitionColumns
 
 
 class BatchError(HddpgError, ValueError):
@@ -23,27 +24,16 @@ class BatchError(HddpgError, ValueError):
 
 
 @dataclass(frozen=True)
-class Batch:
-    """B transitions. Images are uint8 ``(B, k, 64, 64)`` or None in the image-free variant."""
+class Batch(TransitionColumns[np.ndarray]):
+    """B transitions (``hddpg.transitions.TransitionColumns``: the columns, their dtypes and
+    shapes) as numpy arrays. Images are uint8 ``(B, k, 64, 64)`` or None in the image-free
+    variant."""
 
-    image: np.ndarray | None
-    sensors: np.ndarray
-    action: np.ndarray
-    actor: np.ndarray
-    rewards: np.ndarray
-    meta_reward: np.ndarray
-    next_image: np.ndarray | None
-    next_sensors: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
     checked: bool = field(default=False, repr=False, compare=False)
     """Whether its maker vouches for every shape and dtype, so that ``check`` need not
     run: replay's minibatches are made of its own arrays, whose widths the learner's
     entry check held every stored batch to and ``services.config.check_fits`` held the
     learner to."""
-
-    def __len__(self) -> int:
-        return int(self.sensors.shape[0])
 
     def check(self, spec: ObsSpec, *, action_dim: int, n_rewards: int | None) -> None:
         """Raise ``BatchError`` naming the first field whose shape or dtype is wrong.
@@ -102,16 +92,5 @@ class Batch:
 
 
 @dataclass(frozen=True)
-class TensorBatch:
+class TensorBatch(TransitionColumns[torch.Tensor]):
     """``Batch`` on the learner's device; same fields, torch tensors."""
-
-    image: torch.Tensor | None
-    sensors: torch.Tensor
-    action: torch.Tensor
-    actor: torch.Tensor
-    rewards: torch.Tensor
-    meta_reward: torch.Tensor
-    next_image: torch.Tensor | None
-    next_sensors: torch.Tensor
-    terminated: torch.Tensor
-    truncated: torch.Tensor

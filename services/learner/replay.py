@@ -18,8 +18,9 @@ transitions chosen by each actor, with ``agents.common.sampling.balanced_counts`
 deciding the counts (M mod G leftover slots go to random distinct actors). A per-actor
 index with O(1) insert and removal makes a balanced draw cost O(M), not O(capacity).
 
-Lost and duplicate messages are counted per ``(sim, incarnation)`` by sequence number;
-a duplicate is dropped whole, a transition whose frames are not held (sent in a lost
+Lost and duplicate messages are counted per ``(sim, incarnation)`` by sequence number
+(``protocol.reassembly.SequenceTracker``, as every receiver counts them); a duplicate is
+dropped whole, a transition whose frames are not held (sent in a lost
 message, or evicted) is dropped and counted.
 
 A batch is checked once, where it enters the learner process: the codec holds it to the
@@ -40,22 +41,16 @@ from agents.common.batch import Batch
 from agents.common.sampling import balanced_counts
 from protocol.errors import ProtocolError
 from protocol.messages import ExperienceBatch
-from protocol.reassembly import FrameStore
-
-MAX_SOURCES = 4096
-"""Simulator incarnations whose sequence numbers are remembered (oldest forgotten)."""
+from protocol.reassembly import FrameStore, ReceiveStats, SequenceTracker
 
 
 @dataclass
-class ReplayStats:
-    """Running counts of what ``add`` saw (monotone; checkpointed with the learner)."""
+class ReplayStats(ReceiveStats):
+    """Running counts of what ``add`` saw (monotone; checkpointed with the learner): a
+    receiver's counts, the episode ends received, and the transitions evicted early
+    because a frame they refer to was overwritten."""
 
-    messages: int = 0
-    transitions: int = 0
     episodes: int = 0
-    lost_messages: int = 0
-    duplicate_messages: int = 0
-    missing_frame_transitions: int = 0
     evicted_by_frames: int = 0
 
 
@@ -165,11 +160,16 @@ class Replay:
         )
         """Per frame slot: ``((sim, incarnation), frame id)`` of the frame it holds."""
         self.frames_written = 0
-        self.next_seq: OrderedDict[tuple[str, int], int] = OrderedDict()
+        self.sequences = SequenceTracker()
         self.stats = ReplayStats()
 
     def __len__(self) -> int:
         return self.size
+
+    @property
+    def next_seq(self) -> OrderedDict[tuple[str, int], int]:
+        """The next ``seq`` expected from each simulator incarnation (``self.sequences``)."""
+        return self.sequences.next_seq
 
     @property
     def nbytes(self) -> int:
@@ -218,16 +218,10 @@ class Replay:
         """
         source = (batch.sim, int(batch.incarnation))
         st = self.stats
-        expected = self.next_seq.get(source)
-        if expected is not None and batch.seq < expected:
+        if self.sequences.repeats(source, batch.seq):
             st.duplicate_messages += 1
             return Added(0, 0, np.zeros(0, np.int64), duplicate=True)
-        if expected is not None:
-            st.lost_messages += int(batch.seq - expected)
-        self.next_seq[source] = int(batch.seq) + 1
-        self.next_seq.move_to_end(source)
-        while len(self.next_seq) > MAX_SOURCES:
-            self.next_seq.popitem(last=False)
+        st.lost_messages += self.sequences.advance(source, batch.seq)
         st.messages += 1
         n = len(batch)
         keep = np.ones(n, dtype=bool)
