@@ -34,22 +34,23 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 import uuid
 from pathlib import Path
 
 import numpy as np
 import torch
-import zenoh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents.registry import algorithm
 from hddpg.machine import describe_machine
+from protocol.keys import Keys
 from protocol.messages import ExperienceBatch
 from protocol.recorder import ExperienceRecorder
 from protocol.router import router_process
+from protocol.session import SessionConfig, open_session
+from protocol.tap import LatestMetrics
 from services.config import Experiment, load_experiment
 from services.learner.core import LearnerCore
 from services.learner.service import default_torch_threads
@@ -128,33 +129,6 @@ def in_memory(
 # ---------------------------------------------------------------- distributed
 
 
-class MetricsTap:
-    """A plain client keeping the newest Metrics JSON of every service instance."""
-
-    def __init__(self, endpoint: str, run: str) -> None:
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"client"')
-        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        self.session = zenoh.open(conf)
-        self.lock = threading.Lock()
-        self.latest: dict[str, dict] = {}
-        self.sub = self.session.declare_subscriber(f"hddpg/v1/{run}/metrics/**", self._on)
-
-    def _on(self, sample: zenoh.Sample) -> None:
-        m = json.loads(sample.payload.to_bytes())
-        with self.lock:
-            self.latest[f"{m['service']}/{m['instance']}"] = m
-
-    def get(self, name: str) -> dict | None:
-        with self.lock:
-            return self.latest.get(name)
-
-    def close(self) -> None:
-        self.sub.undeclare()
-        self.session.close()
-
-
 def wait(predicate, timeout_s: float, what: str):
     deadline = time.monotonic() + timeout_s
     while not (value := predicate()):
@@ -178,7 +152,10 @@ def distributed(
                    "--log-level", "WARNING"]  # fmt: skip
             return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
-        tap = MetricsTap(endpoint, run)
+        session = open_session(
+            SessionConfig(mode="client", connect=(endpoint,), multicast_scouting=False)
+        )
+        tap = LatestMetrics(session, Keys(run).all_metrics)
         procs = [start("learner", "0")]
         learner_pid = procs[0].pid
         try:
@@ -202,10 +179,11 @@ def distributed(
                 except subprocess.TimeoutExpired:
                     p.kill()
             tap.close()
+            session.close()
     return out
 
 
-def snapshot(tap: MetricsTap, sims: int, learner_pid: int) -> dict:
+def snapshot(tap: LatestMetrics, sims: int, learner_pid: int) -> dict:
     return {
         "learner": tap.get("learner/0"),
         "sims": [tap.get(f"sim/{i}") for i in range(sims)],

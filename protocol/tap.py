@@ -1,15 +1,19 @@
-"""Listen to a key expression from outside the system (used by ``protocol show``/``check``).
+"""Listen to a key expression from outside the system (used by ``protocol show``/``check``,
+``hddpg watch``, ``hddpg up`` and the benchmarks).
 
 Zenoh callbacks only copy the sample into a bounded queue (never blocking: a full queue
-drops and counts), and the caller's thread does all decoding and printing.
+drops and counts), and the caller's thread does all decoding and printing. ``Tap`` gives
+every sample in turn; ``LatestMetrics`` keeps only the newest Metrics of each instance.
 """
 
 from __future__ import annotations
 
+import json
 import queue
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import zenoh
 
@@ -93,6 +97,42 @@ class Tap:
         self._subscribers.clear()
 
     def __enter__(self) -> Tap:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+
+class LatestMetrics:
+    """The newest Metrics JSON object of every service instance heard on ``key_expr``
+    (``Keys.all_metrics``), by ``"<service>/<instance>"``: a ``Tap`` read on the caller's
+    thread whenever it asks. A payload that is not a Metrics JSON object is skipped."""
+
+    def __init__(self, session: zenoh.Session, key_expr: str, *, maxsize: int = 10_000) -> None:
+        self.tap = Tap(session, key_expr, maxsize=maxsize)
+        self.latest: dict[str, dict[str, Any]] = {}
+
+    def poll(self) -> None:
+        """Take every sample received so far."""
+        while (item := self.tap.get(0.0)) is not None:
+            if item.kind != "put":
+                continue
+            try:
+                m = json.loads(item.payload)
+            except (ValueError, UnicodeDecodeError):
+                continue
+            if isinstance(m, dict) and "service" in m and "instance" in m:
+                self.latest[f"{m['service']}/{m['instance']}"] = m
+
+    def get(self, name: str) -> dict[str, Any] | None:
+        """The newest Metrics of ``name`` (``"learner/0"``), None if none came yet."""
+        self.poll()
+        return self.latest.get(name)
+
+    def close(self) -> None:
+        self.tap.close()
+
+    def __enter__(self) -> LatestMetrics:
         return self
 
     def __exit__(self, *_exc: object) -> None:

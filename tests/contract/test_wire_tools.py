@@ -197,3 +197,29 @@ def test_show_describes_bulk_messages_and_invalid_ones():
     assert "version=3 update_count=1500 arrays=3 params=10 crc32=0xbf28bebb" in line
     line = show.describe_item(item(keys.weights, payload=b"\x01", encoding=encoding_of(Weights)))
     assert "INVALID" in line and "Weights" in line
+
+
+def test_latest_metrics_keeps_the_newest_metrics_of_each_instance(
+    zenoh_session_factory, run_keys, wait_until
+):
+    """The benchmark's view of a run: per service instance, the last Metrics heard;
+    a payload that is not a Metrics JSON object is skipped, not raised."""
+    import json
+
+    from protocol.tap import LatestMetrics
+
+    listener, sender = zenoh_session_factory(), zenoh_session_factory()
+    with LatestMetrics(listener, run_keys.all_metrics) as latest:
+        key = run_keys.metrics("sim", "0")
+
+        def put(n):
+            m = {"service": "sim", "instance": "0", "counters": {"steps": n}}
+            sender.put(key, json.dumps(m).encode())
+
+        put(0)
+        wait_until(lambda: latest.get("sim/0") or put(0), what="the first metrics")
+        sender.put(key, b"not json")
+        for n in (1, 2, 3):
+            put(n)
+        wait_until(lambda: (latest.get("sim/0") or {})["counters"]["steps"] == 3, what="n = 3")
+        assert set(latest.latest) == {"sim/0"} and latest.get("learner/0") is None
