@@ -259,7 +259,7 @@ class Observer:
         self.sequences: dict[tuple[str, int], list[int]] = defaultdict(list)
         self.alive: set[str] = set()
         self.liveliness: list[tuple[float, str, str]] = []
-        prefix = f"hddpg/v1/{run}"
+        self.prefix = prefix = f"hddpg/v1/{run}"
         self.subs = [
             self.session.declare_subscriber(f"{prefix}/metrics/**", self._metrics),
             self.session.declare_subscriber(f"{prefix}/learner/status", self._status),
@@ -348,6 +348,17 @@ class Observer:
         with self.lock:
             return next((at for at, n, k in self.liveliness if at > t and n == name
                          and k == "join"), None)  # fmt: skip
+
+    def back_after(self, t: float, name: str) -> float | None:
+        """When the token ``name`` was seen again after time ``t`` (a router restart): its
+        join event, or — when it rejoined before this session's subscriber was declared
+        again on the new router, so no join reaches it — the router's answer that the
+        token is there now."""
+        if (at := self.joined_after(t, name)) is not None:
+            return at
+        key = f"{self.prefix}/alive/{name}"
+        present = any(r.ok is not None for r in self.session.liveliness().get(key, timeout=2))
+        return time.monotonic() if present else None
 
     def close(self) -> None:
         for s in self.subs:

@@ -335,12 +335,14 @@ def test_every_service_waits_for_the_router_and_reconnects_when_it_comes_back(tm
                        for p in services)  # fmt: skip
 
         wait_for(all_noticed, 60, "every service closing its link to the dead router")
-        router.start()  # the same endpoint
+        # taken before the start: a service can rejoin before start() sees the router's
+        # "listening" line, and a join stamped before back_at would be missed
         back_at = time.monotonic()
+        router.start()  # the same endpoint
         token_s, metrics_s = {}, {}
         for service, instance in (("learner", "0"), ("sim", "a"), ("sim", "b"), ("evaluator", "0")):
             name = f"{service}/{instance}"
-            token_s[name] = wait_for(lambda n=name: obs.joined_after(back_at, n), 60,
+            token_s[name] = wait_for(lambda n=name: obs.back_after(back_at, n), 60,
                                      f"{name}'s liveliness token back") - back_at  # fmt: skip
             first = wait_for(lambda s=service, i=instance: obs.since(back_at, s, i), 60,
                              f"{name} reporting again")  # fmt: skip
