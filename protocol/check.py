@@ -21,6 +21,7 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 
 import numpy as np
+import zenoh
 from rich.console import Console
 from rich.table import Table
 
@@ -192,7 +193,7 @@ class Checker:
                         f"frame {frame_id} never sent",
                     )
 
-    def check_latest(self, session, timeout_s: float = 2.0) -> None:
+    def check_latest(self, session: zenoh.Session, timeout_s: float = 2.0) -> None:
         """Query both ``latest`` queryables once; a reply must decode (silence is fine)."""
         for stream, key in (("weights_latest", self.keys.weights_latest),
                             ("control_latest", self.keys.control_latest)):  # fmt: skip

@@ -50,7 +50,7 @@ import threading
 import types
 import typing
 from collections.abc import Callable, Mapping
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar, cast
 
 import msgpack
 import numpy as np
@@ -69,6 +69,9 @@ from protocol.messages import (
     Weights,
     check_int,
 )
+
+if TYPE_CHECKING:
+    from typing_extensions import Buffer
 
 M = TypeVar("M", bound=Message)
 
@@ -112,6 +115,7 @@ def encode(msg: Message, limits: Limits = DEFAULT_LIMITS) -> bytes:
     if isinstance(msg, ExperienceBatch):
         dims = msg.dims()
         msg.check(limits, dims)
+        assert dims is not None  # check raised if the shapes disagree
         data = _encode_experience(msg, dims)  # the bytes of msgpack.packb(experience_to_wire)
         bound = limits.max_bulk_bytes
     elif isinstance(msg, Weights):
@@ -160,7 +164,7 @@ def _as_bytes(data: Any, where: str) -> bytes | bytearray | memoryview:
 
 
 @functools.lru_cache(maxsize=8)
-def _unpacker(limits: Limits) -> functools.partial:
+def _unpacker(limits: Limits) -> functools.partial[Any]:
     """``msgpack.unpackb`` with every size bound set from ``limits``, extension types refused."""
     return functools.partial(
         msgpack.unpackb,
@@ -181,7 +185,9 @@ def _check_size(raw: bytes | bytearray | memoryview, name: str, limits: Limits) 
         raise ProtocolError(name, f"at most {limits.max_bulk_bytes} bytes", f"{len(raw)} bytes")
 
 
-def _unpack(raw: bytes | bytearray | memoryview, cls: type[Message], limits: Limits) -> dict:
+def _unpack(
+    raw: bytes | bytearray | memoryview, cls: type[Message], limits: Limits
+) -> dict[str, Any]:
     name = cls.__name__
     _check_size(raw, name, limits)
     try:
@@ -193,7 +199,9 @@ def _unpack(raw: bytes | bytearray | memoryview, cls: type[Message], limits: Lim
     return _top_level(obj, cls)
 
 
-def _load_json(raw: bytes | bytearray | memoryview, cls: type[Message], limits: Limits) -> dict:
+def _load_json(
+    raw: bytes | bytearray | memoryview, cls: type[Message], limits: Limits
+) -> dict[str, Any]:
     name = cls.__name__
     if len(raw) > limits.max_json_bytes:
         raise ProtocolError(name, f"at most {limits.max_json_bytes} bytes", f"{len(raw)} bytes")
@@ -210,7 +218,7 @@ def _load_json(raw: bytes | bytearray | memoryview, cls: type[Message], limits: 
     return _top_level(obj, cls)
 
 
-def _top_level(obj: Any, cls: type[Message]) -> dict:
+def _top_level(obj: Any, cls: type[Message]) -> dict[str, Any]:
     if not isinstance(obj, dict):
         raise ProtocolError(cls.__name__, "a map at the top level", type(obj).__name__)
     schema = obj.get("schema")
@@ -219,7 +227,7 @@ def _top_level(obj: Any, cls: type[Message]) -> dict:
     return obj
 
 
-def _field(obj: Mapping, key: str, path: str) -> Any:
+def _field(obj: Mapping[str, Any], key: str, path: str) -> Any:
     try:
         return obj[key]
     except KeyError:
@@ -229,13 +237,13 @@ def _field(obj: Mapping, key: str, path: str) -> Any:
 # ---------------------------------------------------------------- arrays
 
 
-def array_to_wire(arr: np.ndarray, name: str | None = None) -> dict:
+def array_to_wire(arr: np.ndarray, name: str | None = None) -> dict[str, Any]:
     """The wire map of ``arr``; ``data`` is a zero-copy byte view (msgpack copies it once)."""
     name = name or _NAME_OF[np.dtype(arr.dtype.newbyteorder("="))]
     wire = WIRE_DTYPES[name]
     if arr.dtype != wire or not arr.flags.c_contiguous:  # big-endian host, or a strided view
         arr = np.ascontiguousarray(arr, dtype=wire)
-    return {"dtype": name, "shape": list(arr.shape), "data": memoryview(arr)}
+    return {"dtype": name, "shape": list(arr.shape), "data": memoryview(cast("Buffer", arr))}
 
 
 def array_from_wire(
@@ -293,7 +301,7 @@ _FIELDS = tuple(name for name, *_ in _EXPERIENCE_ARRAYS)
 _N_FIELDS = 4 + len(_EXPERIENCE_ARRAYS) + 1  # schema, sim, incarnation, seq, the arrays, event
 
 
-def experience_to_wire(b: ExperienceBatch) -> dict:
+def experience_to_wire(b: ExperienceBatch) -> dict[str, Any]:
     """The wire map of a batch (PROTOCOL.md §ExperienceBatch); ``msgpack.packb`` of it is
     byte for byte what ``encode`` writes through the batch's ``Layout``."""
     out: dict[str, Any] = {
@@ -353,7 +361,7 @@ class Layout:
         self.length = pos  # from the end of the header fields to the end of the last array
         self.no_events = (None,) * dims.n
         self.no_events_bytes = _EVENT + msgpack.packb(self.no_events)  # the usual tail
-        self._head_getters: dict[int, operator.itemgetter] = {}
+        self._head_getters: dict[int, operator.itemgetter[Any]] = {}
 
     def heads_at(self, data: bytes, start: int) -> tuple[bytes, ...]:
         """The bytes of ``data`` where this layout's heads would be, for header fields
@@ -365,7 +373,8 @@ class Layout:
             spans = zip(self.head_starts, map(len, self.heads), strict=True)
             getter = operator.itemgetter(*(slice(start + s, start + s + n) for s, n in spans))
             self._head_getters[start] = getter
-        return getter(data)
+        heads: tuple[bytes, ...] = getter(data)
+        return heads
 
 
 class Layouts:
@@ -430,8 +439,8 @@ def _encode_experience(batch: ExperienceBatch, dims: BatchDims) -> bytes:
     try:
         return b"".join(parts)  # numpy arrays are joined through the buffer protocol
     except (BufferError, TypeError):  # a strided view: make the arrays C-contiguous
-        return b"".join(np.ascontiguousarray(p) if isinstance(p, np.ndarray) else p
-                        for p in parts)  # fmt: skip
+        return b"".join(cast("Buffer", np.ascontiguousarray(p)) if isinstance(p, np.ndarray)
+                        else p for p in parts)  # fmt: skip
 
 
 def _decode_experience(raw: bytes | bytearray | memoryview, limits: Limits) -> ExperienceBatch:
@@ -441,9 +450,9 @@ def _decode_experience(raw: bytes | bytearray | memoryview, limits: Limits) -> E
     data = raw if type(raw) is bytes else bytes(raw)  # views must not see later writes
     found = _recognise(data, _unpacker(limits))
     if found is not None:
-        fields, dims = found  # the shapes agree with each other: they are the layout's
+        fields, layout_dims = found  # the shapes agree with each other: the layout's
         batch = ExperienceBatch.from_checked_arrays(fields)
-        batch.check(limits, dims)
+        batch.check(limits, layout_dims)
         return batch
     batch = _experience_from_wire(_unpack(data, ExperienceBatch, limits))
     dims = batch.dims()
@@ -455,7 +464,7 @@ def _decode_experience(raw: bytes | bytearray | memoryview, limits: Limits) -> E
 
 def _recognise(
     data: bytes, unpack_events: Callable[[memoryview], Any]
-) -> tuple[dict, BatchDims] | None:
+) -> tuple[dict[str, Any], BatchDims] | None:
     """The fields and dims of a batch in the form of a recent layout, or None.
 
     ``unpack_events(tail)`` parses the bytes after the ``event`` key (msgpack with the
@@ -464,10 +473,10 @@ def _recognise(
     if not data.startswith(_PREFIX):
         return None
     try:
-        got = _read_str(data, len(_PREFIX))
-        if got is None or not data.startswith(_INCARNATION, got[1]):
+        got_sim = _read_str(data, len(_PREFIX))
+        if got_sim is None or not data.startswith(_INCARNATION, got_sim[1]):
             return None
-        sim, pos = got
+        sim, pos = got_sim
         got = _read_uint(data, pos + len(_INCARNATION))
         if got is None or not data.startswith(_SEQ, got[1]):
             return None
@@ -493,7 +502,7 @@ def _recognise(
             return None
         if type(events) is not list:
             return None
-    fields: dict = {"sim": sim, "incarnation": incarnation, "seq": seq}
+    fields: dict[str, Any] = {"sim": sim, "incarnation": incarnation, "seq": seq}
     for name, dtype, offset, shape in zip(
         _FIELDS, layout.dtypes, layout.offsets, layout.shapes, strict=True
     ):
@@ -531,7 +540,7 @@ def _read_uint(data: bytes, pos: int) -> tuple[int, int] | None:
     return int.from_bytes(data[pos + 1 : pos + 1 + size], "big"), pos + 1 + size
 
 
-def _experience_from_wire(obj: dict) -> ExperienceBatch:
+def _experience_from_wire(obj: dict[str, Any]) -> ExperienceBatch:
     """The batch a parsed wire map holds, each array validated as it is viewed (its shapes
     and contents are for ``ExperienceBatch.check``)."""
     p = "ExperienceBatch"
@@ -552,7 +561,7 @@ def _experience_from_wire(obj: dict) -> ExperienceBatch:
 # ---------------------------------------------------------------- Weights
 
 
-def _weights_to_wire(w: Weights) -> dict:
+def _weights_to_wire(w: Weights) -> dict[str, Any]:
     arrays = []
     for name, arr in w.arrays.items():
         entry = {"name": name}
@@ -568,7 +577,7 @@ def _weights_to_wire(w: Weights) -> dict:
     }
 
 
-def _weights_from_wire(obj: dict, limits: Limits) -> Weights:
+def _weights_from_wire(obj: dict[str, Any], limits: Limits) -> Weights:
     p = "Weights"
     entries = _field(obj, "arrays", p)
     if not isinstance(entries, list):
@@ -609,7 +618,7 @@ def _weights_from_wire(obj: dict, limits: Limits) -> Weights:
 # ---------------------------------------------------------------- JSON messages
 
 
-def to_json_object(msg: Message) -> dict:
+def to_json_object(msg: Message) -> dict[str, Any]:
     out: dict[str, Any] = {"schema": msg.SCHEMA}
     for f in dataclasses.fields(msg):
         v = getattr(msg, f.name)
@@ -632,7 +641,7 @@ def _is_float_hint(tp: Any) -> bool:
     return False
 
 
-def _json_from_wire(cls: type[M], obj: dict, limits: Limits) -> M:
+def _json_from_wire(cls: type[M], obj: dict[str, Any], limits: Limits) -> M:
     hints = _HINTS.setdefault(cls, typing.get_type_hints(cls))
     kwargs: dict[str, Any] = {}
     for f in dataclasses.fields(cls):

@@ -27,7 +27,8 @@ class ProtocolError(HddpgError, ValueError):
             text += f", got {got}"
         super().__init__(text)
 
-    def __reduce__(self):  # keep the three parts when sent through multiprocessing
+    def __reduce__(self) -> tuple[type[ProtocolError], tuple[str, str, str]]:
+        # keep the three parts when sent through multiprocessing
         return (type(self), (self.field, self.expected, self.got))
 
 

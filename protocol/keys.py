@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from typing import TypeGuard
 
 from hddpg.errors import ConfigError
 from protocol.errors import ProtocolError
@@ -37,7 +38,7 @@ STREAM_SUFFIXES: dict[str, str] = {
 }
 
 
-def is_valid_name(name: object) -> bool:
+def is_valid_name(name: object) -> TypeGuard[str]:
     """Whether ``name`` may be used as a run id, simulator id, service or instance name."""
     return isinstance(name, str) and _NAME.fullmatch(name) is not None
 

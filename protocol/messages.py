@@ -25,14 +25,17 @@ import re
 import sys
 import zlib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Any, ClassVar, Literal, NamedTuple
+from dataclasses import Field, dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, NamedTuple, cast
 
 import numpy as np
 
 from protocol.errors import ProtocolError
 from protocol.keys import NAME_PATTERN, PROTOCOL_VERSION, is_valid_name
 from protocol.limits import DEFAULT_LIMITS, Limits
+
+if TYPE_CHECKING:
+    from typing_extensions import Buffer
 
 U64_MAX = 2**64 - 1
 I64_MAX = 2**63 - 1
@@ -47,9 +50,11 @@ def schema_name(type_name: str) -> str:
 
 
 class Message:
-    """Common base: a schema name and ``check``; ``protocol.codec`` holds the bytes."""
+    """Common base: a schema name and ``check``; ``protocol.codec`` holds the bytes.
+    Every message type is a dataclass."""
 
     SCHEMA: ClassVar[str]
+    __dataclass_fields__: ClassVar[dict[str, Field[Any]]]
 
     def check(self, limits: Limits = DEFAULT_LIMITS) -> None:
         raise NotImplementedError
@@ -121,12 +126,12 @@ def check_int(value: Any, path: str, low: int = 0, high: int = I64_MAX) -> int:
 def check_float(value: Any, path: str, low: float = -math.inf, high: float = math.inf) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
         raise ProtocolError(path, "a number", type(value).__name__)
-    value = float(value)
-    if not math.isfinite(value):
-        raise ProtocolError(path, "a finite number", repr(value))
-    if not low <= value <= high:
-        raise ProtocolError(path, f"a number in [{low}, {high}]", repr(value))
-    return value
+    number = float(value)
+    if not math.isfinite(number):
+        raise ProtocolError(path, "a finite number", repr(number))
+    if not low <= number <= high:
+        raise ProtocolError(path, f"a number in [{low}, {high}]", repr(number))
+    return number
 
 
 def check_name(value: Any, path: str) -> str:
@@ -147,7 +152,9 @@ def _floats(values: Any) -> tuple[Any, ...]:
     )
 
 
-def check_optional_float(value: Any, path: str, low: float = -math.inf, high: float = math.inf):
+def check_optional_float(
+    value: Any, path: str, low: float = -math.inf, high: float = math.inf
+) -> float | None:
     return None if value is None else check_float(value, path, low, high)
 
 
@@ -429,7 +436,7 @@ def _increasing(ids: np.ndarray) -> bool:
     return bool((ids[1:] > ids[:-1]).all())
 
 
-def _nones(values: tuple) -> int:
+def _nones(values: tuple[object, ...]) -> int:
     try:
         return values.count(None)
     except (ValueError, TypeError):  # an element whose == None is not a bool (an array)
@@ -443,9 +450,9 @@ def _largest(values: np.ndarray) -> int:
 def _joined(arrays: Sequence[np.ndarray]) -> bytes:
     """The arrays' bytes end to end, in one C-level copy (a strided view is made contiguous)."""
     try:
-        return b"".join(arrays)
+        return b"".join(cast("Sequence[Buffer]", arrays))
     except (BufferError, TypeError):
-        return b"".join(np.ascontiguousarray(a) for a in arrays)
+        return b"".join(cast("Buffer", np.ascontiguousarray(a)) for a in arrays)
 
 
 def _nonnegative(msg: object, prefix: str, *names: str) -> None:
@@ -490,7 +497,7 @@ def weights_checksum(arrays: Mapping[str, np.ndarray]) -> int:
     for name, arr in arrays.items():
         header = name.encode() + b"\0" + ",".join(map(str, arr.shape)).encode() + b"\0"
         crc = zlib.crc32(header, crc)
-        crc = zlib.crc32(np.ascontiguousarray(arr).reshape(-1).view(np.uint8), crc)
+        crc = zlib.crc32(cast("Buffer", np.ascontiguousarray(arr).reshape(-1).view(np.uint8)), crc)
     return crc
 
 

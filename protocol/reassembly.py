@@ -22,6 +22,7 @@ from collections import OrderedDict
 from collections.abc import Hashable
 from dataclasses import dataclass
 from itertools import repeat
+from typing import cast
 
 import numpy as np
 
@@ -65,7 +66,7 @@ class FrameStore:
             return np.zeros(0, dtype=np.int64)
         shape = tuple(frames.shape[1:])
         if self.pixels is None:
-            self.frame_shape = self.frame_shape or shape  # type: ignore[assignment]
+            self.frame_shape = self.frame_shape or shape
             self.pixels = np.zeros((self.capacity, *self.frame_shape), dtype=np.uint8)
         if shape != tuple(self.frame_shape or ()):
             raise ProtocolError(
@@ -123,16 +124,19 @@ class FrameStore:
         low, high = int(ids.min()), int(ids.max())
         if high - low < 2 * ids.size + 16:  # a few consecutive ids (stacks): a small table
             table = np.fromiter(map(held.get, range(low, high + 1), repeat(-1)), np.int64)
-            return table[ids - low]
+            looked_up: np.ndarray = table[ids - low]
+            return looked_up
         unique, inverse = np.unique(ids, return_inverse=True)
         found = np.fromiter(map(held.get, unique.tolist(), repeat(-1)), np.int64, len(unique))
-        return found[inverse].reshape(ids.shape)
+        looked_up = found[inverse].reshape(ids.shape)
+        return looked_up
 
     def gather(self, slots: np.ndarray) -> np.ndarray:
         """The frames at ``slots`` (any shape), as a new ``(*slots.shape, H, W)`` array."""
         if self.pixels is None:
             raise LookupError("the frame store holds no frames yet")
-        return self.pixels[slots]
+        frames: np.ndarray = self.pixels[slots]
+        return frames
 
 
 @dataclass(frozen=True, eq=False)
@@ -240,7 +244,7 @@ class Reassembler:
             return self._select(batch, None, None, None)
         # both stacks at once: one lookup, one gather into (2, n, k, H, W)
         slots = self.frames.slots(source, np.stack((batch.stack, batch.next_stack)))
-        held = (slots >= 0).all(axis=(0, 2))
+        held = cast("np.ndarray", (slots >= 0).all(axis=(0, 2)))
         kept = int(held.sum())
         st.missing_frame_transitions += n - kept
         st.transitions += kept

@@ -147,15 +147,15 @@ class ExperienceRecorder:
             sensors=np.asarray(row["sensors"], dtype=np.float32).reshape(n, sensor_dim),
             next_sensors=np.asarray(row["next_sensors"], dtype=np.float32).reshape(n, sensor_dim),
             action=np.asarray(row["action"], dtype=np.float32).reshape(n, -1 if n else 2),
-            actor=row["actor"],
+            actor=np.asarray(row["actor"], dtype=np.int64),
             rewards=np.asarray(row["rewards"], dtype=np.float32).reshape(n, reward_dim),
-            meta_reward=row["meta_reward"],
+            meta_reward=np.asarray(row["meta_reward"], dtype=np.float32),
             terminated=np.asarray(row["terminated"], dtype=bool),
             truncated=np.asarray(row["truncated"], dtype=bool),
-            event=row["event"],
-            episode=row["episode"],
-            step=row["step"],
-            weights_version=row["weights_version"],
+            event=tuple(row["event"]),
+            episode=np.asarray(row["episode"], dtype=np.int64),
+            step=np.asarray(row["step"], dtype=np.int64),
+            weights_version=np.asarray(row["weights_version"], dtype=np.int64),
         )
         self.next_seq += 1  # (the batch is checked when it is encoded)
         self._frame_ids, self._frames = [], []

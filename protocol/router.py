@@ -106,7 +106,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"router listening on {', '.join(cfg.listen) or '(config file)'} "
               f"zid={session.zid()}", flush=True)  # fmt: skip
         if args.until_stdin_closes:
-            threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
+
+            def stop_when_stdin_closes() -> None:
+                sys.stdin.read()
+                stop.set()
+
+            threading.Thread(target=stop_when_stdin_closes, daemon=True).start()
         try:
             while not stop.wait(0.5):
                 pass

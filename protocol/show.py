@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         raise ConfigError("protocol show: give a KEY_EXPR or --run RUN")
     check_count_and_duration(args.count, args.duration)
     keys = Keys(args.run) if args.run else None
-    key_expr = check_key_expr(args.key_expr) if args.key_expr else keys.everything
+    key_expr = check_key_expr(args.key_expr) if args.key_expr else Keys(args.run).everything
     session = open_session(or_local_router(session_config_from_args(args)))
     seen = 0
     deadline = time.monotonic() + args.duration if args.duration else None

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import zenoh
 
@@ -94,7 +94,8 @@ def has_subscribers(publisher: zenoh.Publisher) -> bool:
     this before a first put that must arrive. (``Publisher.matching_status`` is a
     ``MatchingStatus`` object, always truthy; its ``.matching`` is the answer.)
     """
-    return bool(publisher.matching_status.matching)
+    status: Any = publisher.matching_status  # (zenoh's stub says bool)
+    return bool(status.matching)
 
 
 def decode_sample(sample: zenoh.Sample, limits: Limits = DEFAULT_LIMITS) -> Message:
