@@ -13,11 +13,16 @@ Where things are:
   ``declare_alive``, ``has_subscribers``.
 - ``protocol.session`` — ``SessionConfig``, CLI/environment options, ``open_session``.
 - ``protocol.recorder`` / ``protocol.reassembly`` — env steps to batches (frame ids,
-  stacks, episodes) and back to transitions with stacked images; ``FrameStore``.
+  stacks, episodes) and back to transitions with stacked images; ``FrameStore``,
+  ``SequenceTracker`` (lost and repeated batches per simulator incarnation).
+- ``protocol.tap`` — ``Tap``: samples of a key expression queued for the caller's
+  thread; ``LatestMetrics``: the newest Metrics of each service instance.
 - ``protocol.backpressure`` — ``CreditGate``: a simulator's share of the learner's credit.
 - ``protocol.limits`` — ``Limits``: the size bounds every decoder applies.
 - ``protocol.errors`` — ``ProtocolError`` (names the field), ``SessionError``.
 - Tools: ``protocol.show``, ``protocol.check``, ``protocol.router`` (``hddpg protocol ...``).
+
+Typed strictly (``make lint`` runs ``mypy --strict`` on it).
 
 No torch and no pybullet here: simulators, dashboards and tests use it on their own.
 """
