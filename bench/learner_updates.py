@@ -46,6 +46,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents.common.batch import Batch
+from agents.common.device import configure_cpu
 from agents.common.spec import ObsSpec
 from agents.ddpg.config import DDPGConfig
 from agents.ddpg.learning import DDPGLearner
@@ -188,8 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer, shorter rounds (< 1 min)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: all)")
     args = parser.parse_args(argv)
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    configure_cpu(args.threads)
     rounds, n_ours, n_sb3 = (2, 6, 6) if args.quick else (5, 20, 16)
 
     from rich.console import Console

@@ -26,9 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from agents.common import health
+from agents.common.device import configure_cpu
 from agents.registry import algorithm
 from hddpg.errors import HddpgError
 from protocol.recorder import ExperienceRecorder
@@ -190,8 +189,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except HddpgError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    configure_cpu(args.threads)
     out = args.out.open("w") if args.out else None
     t0 = time.monotonic()
 

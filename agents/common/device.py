@@ -18,3 +18,19 @@ def select_device(device: str | torch.device | None = None) -> torch.device:
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise ConfigError(f"device: {device!r} requested but CUDA is not available")
     return dev
+
+
+def configure_cpu(threads: int | None = None) -> None:
+    """Set torch's intra-op threads (``None`` or 0: leave torch's) and flush subnormal
+    floats to zero.
+
+    Why the flush: on x86 a multiply that meets a subnormal (|x| < 1.2e-38) takes a slow
+    microcode path. Trained on camera frames whose large flat regions give tiny
+    gradients, DDPG's conv backward filled with them: its learner fell from 33 to 2.4
+    updates/s within 300 updates on flat images (and to 5/s in `hddpg up`), while the
+    same learner with flush-to-zero stayed at 33/s (/tmp probe recorded in
+    docs/REPRODUCTION.md § 2). Values that small change no result.
+    """
+    if threads:
+        torch.set_num_threads(threads)
+    torch.set_flush_denormal(True)

@@ -21,9 +21,9 @@ import time
 from collections import deque
 from typing import Any
 
-import torch
 import zenoh
 
+from agents.common.device import configure_cpu
 from agents.common.weights import export_weights
 from agents.registry import algorithm
 from protocol.codec import encode
@@ -74,7 +74,7 @@ class EvaluatorService(Service):
         super().__init__(ctx, stop)
         exp = ctx.experiment
         self.settings = exp.evaluator
-        torch.set_num_threads(self.settings.torch_threads)
+        configure_cpu(self.settings.torch_threads)
         self.env = make_env(exp.env.scenario, exp.env.config)
         self.policy = algorithm(exp.agent.algorithm).policy_cls(
             exp.agent.config, exp.spec.obs_spec, device="cpu"

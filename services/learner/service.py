@@ -33,6 +33,7 @@ import torch
 import zenoh
 
 from agents.common import health
+from agents.common.device import configure_cpu
 from hddpg.errors import HddpgError
 from protocol.codec import encode
 from protocol.errors import ProtocolError
@@ -85,7 +86,7 @@ class LearnerService(Service):
         self.no_replay = bool(ctx.options.get("no_replay", False))
         exp = ctx.experiment
         self.settings = exp.learner
-        torch.set_num_threads(self.settings.torch_threads or default_torch_threads())
+        configure_cpu(self.settings.torch_threads or default_torch_threads())
         torch.manual_seed(derive_seed(exp.run.seed, "learner"))
         self.core = LearnerCore(
             exp, device=self.settings.device, seed=derive_seed(exp.run.seed, "replay")

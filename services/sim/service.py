@@ -33,9 +33,9 @@ import threading
 import time
 from collections.abc import Callable
 
-import torch
 import zenoh
 
+from agents.common.device import configure_cpu
 from agents.core import Policy
 from agents.registry import algorithm
 from hddpg.errors import HddpgError
@@ -200,7 +200,7 @@ class SimService(Service):
         exp = ctx.experiment
         self.settings = exp.sim
         self.sim_id = ctx.instance
-        torch.set_num_threads(self.settings.torch_threads)
+        configure_cpu(self.settings.torch_threads)
         self.seed = derive_seed(exp.run.seed, "sim", self.sim_id)
         spec = exp.spec
         self.env = make_env(exp.env.scenario, exp.env.config)
