@@ -28,8 +28,8 @@ def configure_cpu(threads: int | None = None) -> None:
     microcode path. Trained on camera frames whose large flat regions give tiny
     gradients, DDPG's conv backward filled with them: its learner fell from 33 to 2.4
     updates/s within 300 updates on flat images (and to 5/s in `hddpg up`), while the
-    same learner with flush-to-zero stayed at 33/s (/tmp probe recorded in
-    docs/REPRODUCTION.md § 2). Values that small change no result.
+    same learner with flush-to-zero stayed at 20-33/s (`bench/denormals.py`). Values that
+    small change no result.
     """
     if threads:
         torch.set_num_threads(threads)
