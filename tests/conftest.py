@@ -35,6 +35,7 @@ Helpers importable from the package: ``protocol.session.free_tcp_port()``,
 
 from __future__ import annotations
 
+import sys
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -46,6 +47,17 @@ import zenoh
 from protocol.keys import Keys
 from protocol.router import router_process
 from protocol.session import loopback_client_config, open_session
+
+
+@pytest.fixture(autouse=True)
+def _torch_flushes_no_subnormals_after_a_test() -> Iterator[None]:
+    """A service built in this process (learner, simulator, evaluator, ``inprocess``)
+    sets torch's process-wide flush-to-zero (``configure_cpu``); undo it after each
+    test so the next starts from torch's default (hypothesis refuses to draw subnormal
+    floats while it is on)."""
+    yield
+    if (torch := sys.modules.get("torch")) is not None:
+        torch.set_flush_denormal(False)
 
 
 @pytest.fixture(scope="session")
