@@ -96,7 +96,10 @@ def test_learner_learns_at_u_within_credit_and_counts_what_it_refuses(
     assert versions == sorted(versions) and len(set(versions)) == len(versions)
     assert versions[-1] >= 1 + 200 // 5  # every K = 5 updates
 
-    # a report covering no new transitions, so the next one's lag is of the batch below
+    # a report covering no new transitions, so the next one's lag is of the batch below;
+    # drained first: a report from before the feed (no transitions yet) would match too,
+    # and the next report's window would then hold the feed's batches
+    metrics.drain()
     metrics.get(where=lambda x: isinstance(x, Metrics) and "updates_per_s" in x.gauges
                 and x.gauges.get("policy_lag_versions_mean") is None)  # fmt: skip
     # refused: garbage, a wrong reward width, a sim id that is not the key's; then a gap
