@@ -39,10 +39,10 @@ import uuid
 from pathlib import Path
 
 import numpy as np
-import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agents.common.device import configure_cpu
 from agents.registry import algorithm
 from hddpg.machine import describe_machine
 from protocol.keys import Keys
@@ -112,7 +112,7 @@ def in_memory(
 ) -> dict[str, float]:
     """Updates/s of the experiment's learner sampling a replay of ``experience`` in this process."""
     threads = exp.learner.torch_threads or default_torch_threads()
-    torch.set_num_threads(threads)
+    configure_cpu(threads)  # as the learner service does
     core = LearnerCore(exp, device=exp.learner.device)
     for batch in experience:
         core.ingest(batch)

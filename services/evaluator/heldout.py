@@ -85,10 +85,13 @@ def saved_weights(
 
 
 def policy_and_env(exp: Any, weights: dict[str, np.ndarray]) -> tuple[Any, Any]:
-    """The experiment's policy on ``weights`` and a fresh env of its scenario."""
+    """The experiment's policy on ``weights`` and a fresh env of its scenario, torch set
+    up as in the services (subnormals flushed)."""
+    from agents.common.device import configure_cpu
     from agents.registry import algorithm
     from services.sim.registry import make_env
 
+    configure_cpu()
     policy = algorithm(exp.agent.algorithm).policy_cls(
         exp.agent.config, exp.spec.obs_spec, device="cpu"
     )
