@@ -71,6 +71,7 @@ class RunSummary:
     best: dict[str, Any] | None  # the best compound test (success, then reward)
     first_80: int | None  # global episode of the first test at >= 80 % success
     heldout: dict[str, Any] | None  # heldout-best.json
+    starts: list[dict[str, Any]] = field(repr=False, default_factory=list)  # run.json's
     compound: list[dict[str, Any]] = field(repr=False, default_factory=list)
     basic: list[dict[str, Any]] = field(repr=False, default_factory=list)
 
@@ -96,9 +97,47 @@ def summarise(folder: Path) -> RunSummary:
         best=best,
         first_80=None if first is None else first["global_episode"],
         heldout=json.loads(heldout_path.read_text()) if heldout_path.is_file() else None,
+        starts=_starts(folder / "run.json"),
         compound=compound,
         basic=basic,
     )
+
+
+def _starts(path: Path) -> list[dict[str, Any]]:
+    """``run.json``'s start records (``hddpg up`` writes one per start or resume)."""
+    if not path.is_file():
+        return []
+    starts = json.loads(path.read_text()).get("starts", [])
+    return [s for s in starts if isinstance(s, dict)]
+
+
+def wall_clock_s(s: RunSummary) -> tuple[float, bool]:
+    """Seconds the run's starts ran, and whether that is exact: a start without a
+    recorded stop (an ``hddpg up`` older than the stop record) counts up to the last
+    test result it wrote, a lower bound."""
+    last_test = max((float(r.get("time_s", 0.0)) for r in s.compound + s.basic), default=0.0)
+    total, exact = 0.0, True
+    for start in s.starts:
+        began = float(start.get("time", 0.0))
+        if "stopped" in start:
+            total += max(0.0, float(start["stopped"]) - began)
+        else:
+            total += max(0.0, last_test - began)
+            exact = False
+    return total, exact
+
+
+def _reached_cell(s: RunSummary) -> str:
+    """Episodes reached of the last start's target, how the run ended, its wall-clock."""
+    if not s.starts:
+        return f"{s.episodes} (no run.json)"
+    last = s.starts[-1]
+    seconds, exact = wall_clock_s(s)
+    if "episodes_done" in last:
+        reached = f"{last['episodes_done']} of {last.get('episodes', '?')} ({last.get('why')})"
+    else:
+        reached = f"≥ {s.episodes} of {last.get('episodes', '?')} (no stop record)"
+    return f"{reached}; {'' if exact else '≥ '}{seconds / 60:.0f} min"
 
 
 def read_cells(path: Path) -> dict[tuple[str, str], list[str]]:
@@ -158,7 +197,8 @@ def _heldout_cell(s: RunSummary) -> str:
 def table_markdown(summaries: dict[tuple[str, str], list[RunSummary]]) -> str:
     """Table 5-2, thesis beside ours, one row per seed; cells without runs say so."""
     lines = [
-        "| scenario | algorithm | thesis (best 10-ep test) | run (seed) | last test (episode) | "
+        "| scenario | algorithm | thesis (best 10-ep test) | run (seed) | episodes reached; "
+        "wall-clock | "
         "ours: best 10-ep test | first test ≥ 80 % | ours: held-out, best policy "
         "(100 episodes, Wilson 95 %) | vs thesis |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -183,10 +223,16 @@ def table_markdown(summaries: dict[tuple[str, str], list[RunSummary]]) -> str:
                 first = "never" if s.first_80 is None else f"ep. {s.first_80}"
                 lines.append(
                     f"| {scenario} | {LABELS[algorithm]} | {thesis} | {s.run} ({s.seed}) | "
-                    f"{s.episodes} | {_best_cell(s)} | {first} | {_heldout_cell(s)} | "
+                    f"{_reached_cell(s)} | {_best_cell(s)} | {first} | {_heldout_cell(s)} | "
                     f"{verdict(ours, success)} |"
                 )
-    return "\n".join(lines) + "\n"
+    every = [s for runs in summaries.values() for s in runs]
+    hours = sum(wall_clock_s(s)[0] for s in every) / 3600
+    lines.append(
+        f"\nCompute: {len(every)} runs, {hours:.1f} h of wall-clock in all (the sum of each "
+        "run's starts in its run.json; the machine is in docs/REPRODUCTION.md § 4).\n"
+    )
+    return "\n".join(lines)
 
 
 _COLOURS = {"dqn": "tab:orange", "ddpg": "tab:red", "hddpg": "tab:green"}

@@ -51,6 +51,26 @@ def test_table_reports_the_files_figures(results: Path, tmp_path: Path) -> None:
     # the eight cells without runs are listed as such, not dropped
     assert table.count("not run yet") == 8
     assert (out / "img" / "report_ApproachObject.png").stat().st_size > 10_000
+    # cam3-seed0's run.json predates the stop record: its wall-clock is a lower bound
+    assert f"≥ {compound[-1]['global_episode']} of 5000 (no stop record); ≥ " in row
+
+
+def test_episodes_reached_and_compute_come_from_run_json(results: Path, tmp_path: Path) -> None:
+    path = results / "r0" / "run.json"
+    record = json.loads(path.read_text())
+    began = record["starts"][0]["time"]
+    record["starts"][0].update(stopped=began + 1800.0, why="SIGINT", episodes_done=812)
+    record["starts"].append(
+        {"time": began + 3600.0, "episodes": 2500, "stopped": began + 5400.0,
+         "why": "2500 episodes done", "episodes_done": 2500}
+    )  # fmt: skip
+    path.write_text(json.dumps(record))
+    out = tmp_path / "out"
+    assert run_entry(report.main, [str(results), "--out", str(out)]) == 0
+    table = (out / "TABLE_5_2.md").read_text()
+    row = next(line for line in table.splitlines() if "| r0 (" in line)
+    assert "| 2500 of 2500 (2500 episodes done); 60 min |" in row  # 30 + 30 min, not the gap
+    assert "Compute: 1 runs, 1.0 h of wall-clock in all" in table
 
 
 def test_verdict_uses_both_intervals() -> None:
