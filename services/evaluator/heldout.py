@@ -9,6 +9,8 @@ exploration, and reports what a reviewer needs to trust it:
 - success rate with its Wilson 95 % interval,
 - mean episode reward ± std, mean steps,
 - events by kind (success / crash / tipped / stuck / time_limit);
+- which actor acted at what share of the steps (h-DDPG's meta choice, DQN's fixed
+  skill) and how often the choice changed from one step to the next (``choice_figures``);
 - for h-DDPG, what each skill does alone: its mean action and the speed and yaw rate it
   drives (``skill_motions``);
 
@@ -23,6 +25,7 @@ N the acting weights of the learner's checkpoint ``ckpt-N.pt``.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import time
@@ -115,6 +118,7 @@ def run_heldout(
 
     policy, env = policy_and_env(exp, weights)
     rewards, steps, events, trajectories = [], [], Counter(), []
+    actors: list[tuple[int, ...]] = []
     try:
         for j in range(episodes):
             poses: list[np.ndarray] | None = [] if j < keep_poses else None
@@ -123,6 +127,7 @@ def run_heldout(
             rewards.append(ep.reward)
             steps.append(ep.steps)
             events[str(ep.event)] += 1
+            actors.append(ep.actors)
             if poses is not None:
                 trajectories.append({"poses": np.asarray(poses), "event": ep.event})
             if progress is not None:
@@ -139,7 +144,26 @@ def run_heldout(
         "reward_std": float(np.std(rewards)),
         "steps_mean": float(np.mean(steps)),
         "events": dict(sorted(events.items())),
+        **choice_figures(actors),
         "_trajectories": trajectories,
+    }
+
+
+def choice_figures(episodes: list[tuple[int, ...]]) -> dict[str, Any]:
+    """Which actor acted how often over every step of ``episodes`` (each the actor of
+    each step: h-DDPG's greedy meta choice, DQN's fixed skill), and how often it changed
+    from one step to the next within an episode: a meta policy that dithers between
+    opposite skills ends its episodes at the time limit with its skills intact, and only
+    these figures tell that apart from a lost skill."""
+    choices = Counter(a for ep in episodes for a in ep)
+    total = sum(choices.values())
+    if total == 0:
+        return {}
+    switches = sum(a != b for ep in episodes for a, b in itertools.pairwise(ep))
+    transitions = total - sum(1 for ep in episodes if ep)
+    return {
+        "choices": {str(g): round(n / total, 4) for g, n in sorted(choices.items())},
+        "switch_rate": round(switches / transitions, 4) if transitions > 0 else 0.0,
     }
 
 
@@ -271,11 +295,14 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.episodes} episodes, reward {res['reward_mean']:.2f} ± {res['reward_std']:.2f}, "
         f"steps {res['steps_mean']:.1f}, events {res['events']}"
     )
-    for name, sk in res.get("skills", {}).items():
+    shares = res.get("choices", {})
+    for g, (name, sk) in enumerate(res.get("skills", {}).items()):
         print(
             f"  skill {name}: action {sk['action_mean']}, {sk['speed_mps']:.2f} m/s, "
-            f"{sk['yaw_rate_dps']:.1f} °/s"
+            f"{sk['yaw_rate_dps']:.1f} °/s; chosen at {shares.get(str(g), 0.0):.0%} of steps"
         )
+    if shares:
+        print(f"  choices (share of steps): {shares}; changed at {res['switch_rate']:.0%} of steps")
     print(f"wrote {out}")
     if trajectories:
         png = out.with_suffix(".png")

@@ -31,13 +31,15 @@ from services.sim.units import thesis_to_env
 
 @dataclass(frozen=True)
 class Episode:
-    """One test episode: scalar reward sum, steps, its last event, and the reward sum of
-    the task it was scored on (basic tests)."""
+    """One test episode: scalar reward sum, steps, its last event, the reward sum of the
+    task it was scored on (basic tests), and which actor acted at each step (h-DDPG's
+    meta choice, DQN's fixed skill)."""
 
     reward: float
     steps: int
     event: str | None
     task_reward: float = 0.0
+    actors: tuple[int, ...] = ()
 
     @property
     def success(self) -> bool:
@@ -70,10 +72,12 @@ def run_episode(
         poses.append(info["pose"].copy())
     policy.begin_episode()
     total, task_total, steps, event = 0.0, 0.0, 0, None
+    actors: list[int] = []
     while True:
         if stop():
             raise StoppedError
         decision = policy.act(obs, explore=False, actor=actor)
+        actors.append(decision.actor)
         obs, reward, terminated, truncated, info = env.step(thesis_to_env(decision.action))
         if poses is not None:
             poses.append(info["pose"].copy())
@@ -83,7 +87,7 @@ def run_episode(
             task_total += float(info["rewards"][task])
         event = info["event"]
         if terminated or truncated:
-            return Episode(total, steps, event, task_total)
+            return Episode(total, steps, event, task_total, tuple(actors))
 
 
 def basic_test(

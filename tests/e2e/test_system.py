@@ -108,6 +108,10 @@ def test_the_system_learns_evaluates_stops_and_resumes(tmp_path):
     lo, hi = report["success_wilson95"]
     assert 0.0 <= lo <= report["success_rate"] <= hi <= 1.0
     assert report["policy"]["global_episode"] == best["global_episode"]
+    # which skill the meta critic chose, over every step of the five episodes
+    assert set(report["choices"]) <= {"0", "1", "2", "3"}
+    assert sum(report["choices"].values()) == pytest.approx(1.0, abs=1e-3)
+    assert 0.0 <= report["switch_rate"] <= 1.0
     assert (folder / "heldout-best.png").stat().st_size > 0
     ckpts = sorted((folder / "checkpoints").glob("ckpt-*.pt"))
     state = torch.load(ckpts[-1], weights_only=True)

@@ -9,7 +9,7 @@ import pytest
 
 from hddpg.errors import ConfigError
 from protocol.messages import EvalResult
-from services.evaluator.heldout import wilson_interval
+from services.evaluator.heldout import choice_figures, wilson_interval
 from services.evaluator.policies import PolicyKeeper, load_policy_weights
 
 
@@ -54,3 +54,13 @@ def test_the_keeper_saves_every_test_as_latest_and_only_improvements_as_best(tmp
 def test_a_missing_saved_policy_is_one_readable_error(tmp_path):
     with pytest.raises(ConfigError, match="no test saved it yet"):
         load_policy_weights(tmp_path, "best")
+
+
+def test_choice_figures_count_every_step_and_the_changes_within_episodes():
+    # 0 0 1 1 (one change) and 1 0 1 (two): the step from one episode's end to the next
+    # one's start is no change of choice, so 3 changes in 5 step-to-step transitions
+    figures = choice_figures([(0, 0, 1, 1), (1, 0, 1)])
+    assert figures == {"choices": {"0": round(3 / 7, 4), "1": round(4 / 7, 4)},
+                       "switch_rate": 0.6}  # fmt: skip
+    assert choice_figures([(2,) * 50]) == {"choices": {"2": 1.0}, "switch_rate": 0.0}
+    assert choice_figures([]) == {}
