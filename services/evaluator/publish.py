@@ -7,7 +7,9 @@ Copies what a reviewer needs and nothing large: ``config.toml``, ``run.json``,
 (which tests the kept policies come from, not the weights) and every
 ``heldout-*.json`` / ``.png``; ``health.jsonl`` thinned to ``HEALTH_ROWS`` evenly spaced
 rows (a run writes one every 10 s, ~1 MB an hour), and ``health.png`` drawn from all of
-it. Never checkpoints, replay or weights.
+it; and ``training.json``, how the training episodes ended by eighths of the run
+(services/evaluator/outcomes.py, from the simulators' TensorBoard files). Never
+checkpoints, replay or weights.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from hddpg.errors import ConfigError
+from services.config import load_experiment
+from services.evaluator.outcomes import outcomes_table, read_episodes, training_outcomes
 from services.evaluator.plots import plot_health, read_health_log
 from services.runs import RunFolder
 
@@ -51,6 +55,15 @@ def publish(folder: RunFolder, dest: Path) -> list[Path]:
         png = plot_health({folder.run_id: rows}, dest / "health.png", "network health")
         if png is not None:
             written.append(png)
+    episodes = read_episodes(folder.path / "tb")
+    if episodes:
+        env = load_experiment(folder.config).env.config
+        outcomes = training_outcomes(
+            episodes, meta_reward=env.meta_reward, meta_punishment=env.meta_punishment
+        )
+        training = dest / "training.json"
+        training.write_text(json.dumps(outcomes, indent=1) + "\n")
+        written.append(training)
     return written
 
 
@@ -60,8 +73,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs-dir", type=Path, default=Path("runs"))
     p.add_argument("--to", type=Path, default=Path("docs/results"))
     args = p.parse_args(argv)
-    for path in publish(RunFolder(args.runs_dir, args.run), args.to / args.run):
+    written = publish(RunFolder(args.runs_dir, args.run), args.to / args.run)
+    for path in written:
         print(path)
+    training = args.to / args.run / "training.json"
+    if training in written:
+        print(f"\ntraining episodes of {args.run}, by eighths of the run:")
+        print(outcomes_table(json.loads(training.read_text())))
     return 0
 
 
