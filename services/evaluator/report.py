@@ -3,14 +3,18 @@
     hddpg report [docs/results] [--cells docs/results/cells.toml] [--out docs]
 
 Reads each run folder that ``python -m services.evaluator.publish`` wrote
-(``config.toml``, ``eval.jsonl``, ``heldout-best.json``) and the curated list of which
+(``config.toml``, ``run.json``, ``eval.jsonl``, ``heldout-best.json``,
+``training.json``) and the curated list of which
 runs are which cell's seeds (``cells.toml``: A/B runs and runs of superseded defaults
 are published too, but are not cells), then writes:
 
 - ``<out>/TABLE_5_2.md``: the thesis's Table 5-2 beside ours in its own form (best
   10-episode test: reward ± std, success) and in a stricter one (the best policy's
   100-episode held-out test with a Wilson 95 % interval, mean steps, events; the episode
-  at which a test first reached 80 %), one row per seed and a verdict per cell;
+  at which a test first reached 80 %), how far each run got (episodes of its target,
+  why it stopped, wall-clock: ``run.json``), how its training episodes ended in its
+  first, best and last eighth (``training.json``: still learning at the end?), one row
+  per seed and a verdict per cell, and the compute of all of them;
 - ``<out>/img/report_<scenario>.png``: per scenario, compound success against episode
   for every algorithm and seed (the comparison), and h-DDPG's actors' skill curves
   (Fig 5.3) and compound success bars with the reward line and std band (Fig 5.5).
@@ -72,6 +76,7 @@ class RunSummary:
     first_80: int | None  # global episode of the first test at >= 80 % success
     heldout: dict[str, Any] | None  # heldout-best.json
     starts: list[dict[str, Any]] = field(repr=False, default_factory=list)  # run.json's
+    training: dict[str, Any] | None = None  # training.json: training episodes' ends
     compound: list[dict[str, Any]] = field(repr=False, default_factory=list)
     basic: list[dict[str, Any]] = field(repr=False, default_factory=list)
 
@@ -96,11 +101,16 @@ def summarise(folder: Path) -> RunSummary:
         episodes=max((r["global_episode"] for r in results), default=0),
         best=best,
         first_80=None if first is None else first["global_episode"],
-        heldout=json.loads(heldout_path.read_text()) if heldout_path.is_file() else None,
+        heldout=_json_or_none(heldout_path),
         starts=_starts(folder / "run.json"),
+        training=_json_or_none(folder / "training.json"),
         compound=compound,
         basic=basic,
     )
+
+
+def _json_or_none(path: Path) -> Any:
+    return json.loads(path.read_text()) if path.is_file() else None
 
 
 def _starts(path: Path) -> list[dict[str, Any]]:
@@ -138,6 +148,19 @@ def _reached_cell(s: RunSummary) -> str:
     else:
         reached = f"≥ {s.episodes} of {last.get('episodes', '?')} (no stop record)"
     return f"{reached}; {'' if exact else '≥ '}{seconds / 60:.0f} min"
+
+
+def _training_cell(s: RunSummary) -> str:
+    """Training success (and crashes) in the run's first and last eighth: still learning?"""
+    parts = (s.training or {}).get("parts", [])
+    if not parts:
+        return "—"
+    first, last = parts[0], parts[-1]
+    return (
+        f"{100 * first['success']:.0f} → {100 * max(p['success'] for p in parts):.0f} (best) "
+        f"→ {100 * last['success']:.0f} %; crash {100 * first['crash']:.0f} → "
+        f"{100 * last['crash']:.0f} %"
+    )
 
 
 def read_cells(path: Path) -> dict[tuple[str, str], list[str]]:
@@ -200,8 +223,9 @@ def table_markdown(summaries: dict[tuple[str, str], list[RunSummary]]) -> str:
         "| scenario | algorithm | thesis (best 10-ep test) | run (seed) | episodes reached; "
         "wall-clock | "
         "ours: best 10-ep test | first test ≥ 80 % | ours: held-out, best policy "
-        "(100 episodes, Wilson 95 %) | vs thesis |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "(100 episodes, Wilson 95 %) | training success, first → best → last eighth | "
+        "vs thesis |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for scenario in SCENARIOS:
         for algorithm in ALGORITHMS:
@@ -210,7 +234,7 @@ def table_markdown(summaries: dict[tuple[str, str], list[RunSummary]]) -> str:
             runs = summaries.get((algorithm, scenario), [])
             if not runs:
                 lines.append(
-                    f"| {scenario} | {LABELS[algorithm]} | {thesis} | not run yet | | | | | |"
+                    f"| {scenario} | {LABELS[algorithm]} | {thesis} | not run yet | | | | | | |"
                 )
                 continue
             for s in runs:
@@ -224,7 +248,7 @@ def table_markdown(summaries: dict[tuple[str, str], list[RunSummary]]) -> str:
                 lines.append(
                     f"| {scenario} | {LABELS[algorithm]} | {thesis} | {s.run} ({s.seed}) | "
                     f"{_reached_cell(s)} | {_best_cell(s)} | {first} | {_heldout_cell(s)} | "
-                    f"{verdict(ours, success)} |"
+                    f"{_training_cell(s)} | {verdict(ours, success)} |"
                 )
     every = [s for runs in summaries.values() for s in runs]
     hours = sum(wall_clock_s(s)[0] for s in every) / 3600

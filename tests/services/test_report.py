@@ -47,6 +47,7 @@ def test_table_reports_the_files_figures(results: Path, tmp_path: Path) -> None:
     assert f"[{100 * low:.0f}, {100 * high:.0f}]" in row
     assert f"{best['reward_mean']:.2f} ± {best['reward_std']:.2f}" in row
     assert f"ep. {first} |" in row
+    assert row.endswith("| — | within |")  # no training.json: no training column figures
     assert "9.88 ± 0.74, 100 %" in row  # the thesis's cell beside ours
     # the eight cells without runs are listed as such, not dropped
     assert table.count("not run yet") == 8
@@ -65,11 +66,15 @@ def test_episodes_reached_and_compute_come_from_run_json(results: Path, tmp_path
          "why": "2500 episodes done", "episodes_done": 2500}
     )  # fmt: skip
     path.write_text(json.dumps(record))
+    parts = [{"success": 0.045, "crash": 0.752}, {"success": 0.605, "crash": 0.178},
+             {"success": 0.205, "crash": 0.199}]  # fmt: skip
+    (results / "r0" / "training.json").write_text(json.dumps({"parts": parts}))
     out = tmp_path / "out"
     assert run_entry(report.main, [str(results), "--out", str(out)]) == 0
     table = (out / "TABLE_5_2.md").read_text()
     row = next(line for line in table.splitlines() if "| r0 (" in line)
     assert "| 2500 of 2500 (2500 episodes done); 60 min |" in row  # 30 + 30 min, not the gap
+    assert "| 4 → 60 (best) → 20 %; crash 75 → 20 % |" in row  # training.json's eighths
     assert "Compute: 1 runs, 1.0 h of wall-clock in all" in table
 
 
