@@ -16,7 +16,9 @@ are published too, but are not cells), then writes:
   first, best and last eighth (``training.json``: still learning at the end?), one row
   per seed and a verdict per cell, and the compute of all of them;
 - ``<out>/img/report_<scenario>.png``: per scenario, compound success against episode
-  for every algorithm and seed (the comparison), and h-DDPG's actors' skill curves
+  for every algorithm and seed (the comparison), the share of training episodes ending
+  in success by eighths of each run (``training.json``; 10-episode tests are ±15 %,
+  an eighth of a run is hundreds of episodes), and h-DDPG's actors' skill curves
   (Fig 5.3) and compound success bars with the reward line and std band (Fig 5.5).
 
 Nothing here trains or tests: every number comes from the files, so the table and the
@@ -270,25 +272,33 @@ def plot_scenario(scenario: str, runs: list[RunSummary], out: Path) -> Path | No
         return None
     hddpg = [s for s in runs if s.algorithm == "hddpg"]
     cols = max(1, len(hddpg))
-    fig = plt.figure(figsize=(max(8.0, 4.4 * cols), 10.5))
-    grid = fig.add_gridspec(3, cols)
-    compare = fig.add_subplot(grid[0, :])
+    fig = plt.figure(figsize=(max(8.0, 4.4 * cols), 13.5))
+    grid = fig.add_gridspec(4, cols)
+    compare, training = fig.add_subplot(grid[0, :]), fig.add_subplot(grid[1, :])
     seen: dict[str, int] = {}
     for s in runs:
         nth = seen[s.algorithm] = seen.get(s.algorithm, -1) + 1
+        style = {"color": _COLOURS[s.algorithm], "linestyle": _DASHES[nth % len(_DASHES)],
+                 "label": f"{LABELS[s.algorithm]}: {s.run} (seed {s.seed})"}  # fmt: skip
         x = [r["global_episode"] for r in s.compound]
-        compare.plot(
-            x, [r["success_rate"] for r in s.compound], color=_COLOURS[s.algorithm],
-            linestyle=_DASHES[nth % len(_DASHES)], marker="o", ms=3, lw=1.2, alpha=0.85,
-            label=f"{LABELS[s.algorithm]}: {s.run} (seed {s.seed})",
-        )  # fmt: skip
-    compare.set_ylim(-0.03, 1.03)
-    compare.set_ylabel("compound success (10 tests)")
+        compare.plot(x, [r["success_rate"] for r in s.compound], marker="o", ms=3, lw=1.2,
+                     alpha=0.85, **style)  # fmt: skip
+        parts = (s.training or {}).get("parts", [])
+        if parts:  # each eighth at its middle episode
+            middles = [sum(p["global_episodes"]) / 2 for p in parts]
+            successes = [p["success"] for p in parts]
+            training.plot(middles, successes, marker="s", ms=4, lw=1.5, **style)
+    labels = {compare: "compound success (10-episode tests)",
+              training: "training episodes ending in success\n(by eighths of the run)"}  # fmt: skip
+    for ax, what in labels.items():
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_ylabel(what, fontsize=9)
+        ax.grid(alpha=0.3)
     compare.set_title(f"{scenario}: every algorithm and seed", fontsize=10)
     compare.legend(fontsize=7, loc="upper left")
-    compare.grid(alpha=0.3)
+    training.set_xlabel("global training episode")
     for col, s in enumerate(hddpg):
-        skills, compound = fig.add_subplot(grid[1, col]), fig.add_subplot(grid[2, col])
+        skills, compound = fig.add_subplot(grid[2, col]), fig.add_subplot(grid[3, col])
         if s.basic:
             draw_skills(skills, s.basic, legend_columns=2)
             skills.set_ylim(-0.03, 1.05)
