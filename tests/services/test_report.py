@@ -66,8 +66,9 @@ def test_episodes_reached_and_compute_come_from_run_json(results: Path, tmp_path
          "why": "2500 episodes done", "episodes_done": 2500}
     )  # fmt: skip
     path.write_text(json.dumps(record))
-    parts = [{"success": 0.045, "crash": 0.752}, {"success": 0.605, "crash": 0.178},
-             {"success": 0.205, "crash": 0.199}]  # fmt: skip
+    parts = [{"global_episodes": [0, 99], "success": 0.045, "crash": 0.752},
+             {"global_episodes": [100, 199], "success": 0.605, "crash": 0.178},
+             {"global_episodes": [200, 299], "success": 0.205, "crash": 0.199}]  # fmt: skip
     (results / "r0" / "training.json").write_text(json.dumps({"parts": parts}))
     out = tmp_path / "out"
     assert run_entry(report.main, [str(results), "--out", str(out)]) == 0
