@@ -10,7 +10,7 @@ choice is kept for several steps — the temporally extended ε-greedy of Dabney
 one-step dithering almost never gets there. No learning and no camera: the controller
 ignores the observation.
 
-    python -m services.sim.random_skills [--episodes 200] [--hold 1 5 10] [SCENARIO ...]
+    python -m services.sim.random_skills [SCENARIO ...] [--episodes 200] [--hold 1 5 10]
 """
 
 from __future__ import annotations
