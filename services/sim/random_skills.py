@@ -23,6 +23,8 @@ from scenarios.tasks import SKILL_ACTIONS
 from services.sim.scripted import SKILLS, run_episode
 from services.sim.world import GroundTruth
 
+SHOWN = ("success", "crash", "time_limit")  # the table's own columns; "other": the rest
+
 
 class RandomSkills:
     """A uniformly random skill of the four, kept for ``hold`` steps, then drawn again
@@ -86,12 +88,12 @@ def main(argv: list[str] | None = None) -> None:
     cells = [(s, k) for s in args.scenarios for k in args.hold]
     for scenario, hold in track(cells, description="random skills", transient=True):
         rates = outcome_rates(scenario, hold, args.episodes)
-        success, crash, limit = (rates.get(e, 0.0) for e in ("success", "crash", "time_limit"))
+        success, crash, limit = (rates.get(e, 0.0) for e in SHOWN)
         lo, hi = wilson_interval(round(success * args.episodes), args.episodes)
         table.add_row(
             scenario, str(hold), f"{100 * success:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]",
             f"{100 * crash:.1f} %", f"{100 * limit:.1f} %",
-            f"{100 * (1 - success - crash - limit):.1f} %",
+            f"{100 * sum(v for e, v in rates.items() if e not in SHOWN):.1f} %",
         )  # fmt: skip
     Console().print(table)
 
