@@ -117,10 +117,14 @@ def _json_or_none(path: Path) -> Any:
 
 def _starts(path: Path) -> list[dict[str, Any]]:
     """``run.json``'s start records (``hddpg up`` writes one per start or resume)."""
-    if not path.is_file():
-        return []
-    starts = json.loads(path.read_text()).get("starts", [])
+    starts = (_json_or_none(path) or {}).get("starts", [])
     return [s for s in starts if isinstance(s, dict)]
+
+
+def _training_parts(s: RunSummary) -> list[dict[str, Any]]:
+    """``training.json``'s eighths of the run ([] when the run kept no TensorBoard files)."""
+    parts: list[dict[str, Any]] = (s.training or {}).get("parts", [])
+    return parts
 
 
 def wall_clock_s(s: RunSummary) -> tuple[float, bool]:
@@ -154,7 +158,7 @@ def _reached_cell(s: RunSummary) -> str:
 
 def _training_cell(s: RunSummary) -> str:
     """Training success (and crashes) in the run's first and last eighth: still learning?"""
-    parts = (s.training or {}).get("parts", [])
+    parts = _training_parts(s)
     if not parts:
         return "—"
     first, last = parts[0], parts[-1]
@@ -283,7 +287,7 @@ def plot_scenario(scenario: str, runs: list[RunSummary], out: Path) -> Path | No
         x = [r["global_episode"] for r in s.compound]
         compare.plot(x, [r["success_rate"] for r in s.compound], marker="o", ms=3, lw=1.2,
                      alpha=0.85, **style)  # fmt: skip
-        parts = (s.training or {}).get("parts", [])
+        parts = _training_parts(s)
         if parts:  # each eighth at its middle episode
             middles = [sum(p["global_episodes"]) / 2 for p in parts]
             successes = [p["success"] for p in parts]
