@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import tomllib
 from dataclasses import dataclass, field
@@ -129,17 +130,18 @@ def _training_parts(s: RunSummary) -> list[dict[str, Any]]:
 
 def wall_clock_s(s: RunSummary) -> tuple[float, bool]:
     """Seconds the run's starts ran, and whether that is exact: a start without a
-    recorded stop (an ``hddpg up`` older than the stop record) counts up to the last
-    test result it wrote, a lower bound."""
-    last_test = max((float(r.get("time_s", 0.0)) for r in s.compound + s.basic), default=0.0)
+    recorded stop (an ``hddpg up`` older than the stop record, or one killed) counts up
+    to the last test result written before the next start, a lower bound."""
+    tests = [float(r.get("time_s", 0.0)) for r in s.compound + s.basic]
     total, exact = 0.0, True
-    for start in s.starts:
+    for i, start in enumerate(s.starts):
         began = float(start.get("time", 0.0))
         if "stopped" in start:
             total += max(0.0, float(start["stopped"]) - began)
-        else:
-            total += max(0.0, last_test - began)
-            exact = False
+            continue
+        exact = False
+        until = float(s.starts[i + 1].get("time", math.inf)) if i + 1 < len(s.starts) else math.inf
+        total += max((t - began for t in tests if began <= t < until), default=0.0)
     return total, exact
 
 

@@ -110,3 +110,14 @@ def test_bad_cell_lists_fail_with_one_line(
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert re.search(message, err), err
+
+
+def test_a_start_without_a_stop_record_counts_only_to_its_own_last_test() -> None:
+    # two unrecorded starts: the first's tests end at 300 s, the second begins at 1 000 s
+    tests = [{"time_s": t} for t in (100.0, 300.0, 1100.0, 1400.0)]
+    s = report.RunSummary(
+        run="r", algorithm="hddpg", scenario="ApproachObject", seed=0, episodes=0,
+        best=None, first_80=None, heldout=None,
+        starts=[{"time": 0.0}, {"time": 1000.0}], compound=tests,
+    )  # fmt: skip
+    assert report.wall_clock_s(s) == (300.0 + 400.0, False)  # not 1 400 + 400
