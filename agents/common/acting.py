@@ -22,7 +22,7 @@ from agents.common.weights import load_weights
 from agents.core import AgentConfig, Decision, Observation
 from hddpg.errors import ConfigError
 
-__all__ = ["ContinuousPolicy", "Decision", "PolicyBase"]
+__all__ = ["ContinuousPolicy", "Decision", "HeldEpsilonGreedy", "PolicyBase"]
 
 N = TypeVar("N", bound=nn.Module)
 
@@ -178,6 +178,38 @@ def epsilon_greedy(q: npt.NDArray[np.floating], epsilon: float, rng: np.random.G
     if rng.random() < epsilon:
         return int(rng.integers(len(q)))
     return int(np.argmax(q))
+
+
+class HeldEpsilonGreedy:
+    """ε-greedy whose exploratory pick is kept for ``hold`` steps of the episode.
+
+    ``hold = 1`` is plain ε-greedy, a fresh draw every step (Algorithm 5.1), with the
+    same RNG draws as ``epsilon_greedy``. A larger ``hold`` explores with skills that
+    last long enough to matter: a uniformly random skill each step rarely strings the
+    turns and runs of a doorway escape together (``services.sim.random_skills``).
+    While a pick is held no coin is tossed; a greedy choice is never held.
+    """
+
+    def __init__(self, hold: int = 1) -> None:
+        if not (isinstance(hold, int) and hold >= 1):
+            raise ConfigError(f"epsilon-greedy hold: expected an integer >= 1, got {hold!r}")
+        self.hold = hold
+        self._held, self._left = 0, 0
+
+    def reset(self) -> None:
+        """A new episode: nothing held."""
+        self._left = 0
+
+    def choose(self, q: npt.NDArray[np.floating], epsilon: float, rng: np.random.Generator) -> int:
+        """The held exploratory index while one is held and ε > 0, else an ε-greedy draw."""
+        if self._left > 0 and epsilon > 0.0:
+            self._left -= 1
+            return self._held
+        if rng.random() < epsilon:
+            self._held, self._left = int(rng.integers(len(q))), self.hold - 1
+            return self._held
+        self._left = 0
+        return int(np.argmax(q))
 
 
 def add_noise(

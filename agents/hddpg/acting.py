@@ -1,5 +1,6 @@
-"""h-DDPG policy: the meta critic picks an actor ε-greedily every step (Algorithm 5.1),
-the actor picks the action, OU noise of that actor's intensity σ_g explores (§5.3.3)."""
+"""h-DDPG policy: the meta critic picks an actor ε-greedily every step (Algorithm 5.1;
+``meta_explore_hold`` > 1 keeps an exploratory pick that many steps), the actor picks the
+action, OU noise of that actor's intensity σ_g explores (§5.3.3)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from agents.common.acting import ContinuousPolicy, epsilon_greedy
+from agents.common.acting import ContinuousPolicy, HeldEpsilonGreedy
 from agents.common.spec import ObsSpec
 from agents.core import Decision, Observation
 from agents.hddpg.config import HDDPGConfig
@@ -23,6 +24,11 @@ class HDDPGPolicy(ContinuousPolicy[HDDPGConfig, HDDPGActing]):
         build = functools.partial(HDDPGActing, config, spec)
         super().__init__(config, spec, build, device, config.ou_sigma_init)
         self.epsilon = config.epsilon_start
+        self.choice = HeldEpsilonGreedy(config.meta_explore_hold)
+
+    def begin_episode(self) -> None:
+        super().begin_episode()
+        self.choice.reset()
 
     def _set_epsilon(self, epsilon: float) -> None:
         """The meta critic's ε of its ε-greedy actor choice."""
@@ -46,5 +52,5 @@ class HDDPGPolicy(ContinuousPolicy[HDDPGConfig, HDDPGActing]):
         maps = net.shared_maps(image)
         if actor is None:
             q = net.meta_q(maps, sensors)[0].cpu().numpy()
-            actor = epsilon_greedy(q, self.epsilon if explore else 0.0, self.rng)
+            actor = self.choice.choose(q, self.epsilon if explore else 0.0, self.rng)
         return self._decide(net.action(actor, net.basic_features(maps, sensors))[0], actor, explore)

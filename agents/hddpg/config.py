@@ -38,6 +38,10 @@ class HDDPGConfig(ContinuousActionConfig):
     - ``epsilon_anneal_steps = 20 000`` (our schedule; the thesis gives only 1 → 0.1):
       40 % of a 5 000-episode run's ~50 000 steps, where 100 000 assumed 50-step
       episodes and left ε at ~0.55 when the run ended.
+
+    ``meta_explore_hold`` (default 1 = Algorithm 5.1, a fresh ε draw every step) keeps an
+    exploratory actor choice for that many steps; an option under A/B on scenario 3
+    (docs/REPRODUCTION.md), not a departure.
     - ``noise_units = "normalized"`` (the thesis gives σ without units; the project first
       read it in thesis units): σ_init 0.12 of the tanh's [−1, 1] range, ≈ 1.1 thesis
       units of stationary spread instead of ≈ 0.2. With the §5.8 skill bands an actor
@@ -80,6 +84,7 @@ class HDDPGConfig(ContinuousActionConfig):
     epsilon_start: float = 1.0
     epsilon_end: float = 0.1
     epsilon_anneal_steps: int = 20_000
+    meta_explore_hold: int = 1
     max_episodes: int = 5000
     max_episode_steps: int = 50
 
@@ -87,6 +92,12 @@ class HDDPGConfig(ContinuousActionConfig):
         super().__post_init__()
         checks.positive(self, "n_actors", "meta_lr", "basic_lr", "actor_lr", "actor_lr_min")
         checks.positive(self, "tau", "max_episodes", "max_episode_steps", "basic_mlpconv_kernel")
+        checks.require(
+            isinstance(self.meta_explore_hold, int) and self.meta_explore_hold >= 1,
+            "HDDPGConfig.meta_explore_hold",
+            "an integer >= 1",
+            self.meta_explore_hold,
+        )
         checks.non_negative(self, "meta_l2", "basic_l2", "actor_l2", "mlpconv_perceptrons")
         checks.require(
             self.l2_style in ("gradient", "decoupled"),

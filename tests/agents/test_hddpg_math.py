@@ -7,13 +7,14 @@ import pytest
 import torch
 from numpy_nets import critic, grouped_actor, mlp, scaled_sensors
 
-from agents.common.acting import epsilon_greedy
+from agents.common.acting import HeldEpsilonGreedy, epsilon_greedy
 from agents.common.schedules import performance_annealed
 from agents.common.spec import ObsSpec
 from agents.hddpg.acting import HDDPGPolicy
 from agents.hddpg.config import HDDPGConfig
 from agents.hddpg.exploration import epsilon, ou_sigma
 from agents.hddpg.learning import HDDPGLearner
+from hddpg.errors import ConfigError
 
 IMAGE = ObsSpec(frame_stack=4, image=True)
 SENSORS = ObsSpec(frame_stack=4, image=False)
@@ -188,3 +189,44 @@ def test_policy_picks_the_meta_critics_best_actor_when_not_exploring():
 
 def test_hddpg_defaults_use_balanced_batches():
     assert HDDPGConfig().balanced and HDDPGConfig().batch_size == 64
+
+
+def test_held_epsilon_greedy_is_plain_epsilon_greedy_at_hold_1():
+    q = np.array([0.1, 2.0, -1.0, 0.5])
+    plain, held = np.random.default_rng(3), np.random.default_rng(3)
+    choice = HeldEpsilonGreedy(1)
+    for eps in [0.0, 0.3, 1.0, 0.7] * 50:
+        assert choice.choose(q, eps, held) == epsilon_greedy(q, eps, plain)
+
+
+def test_held_epsilon_greedy_keeps_an_exploratory_pick_for_hold_steps():
+    rng = np.random.default_rng(0)
+    q = np.array([0.1, 2.0, -1.0, 0.5])
+    choice = HeldEpsilonGreedy(5)
+    picks = [choice.choose(q, 1.0, rng) for _ in range(40)]
+    runs = [picks[i : i + 5] for i in range(0, 40, 5)]
+    assert all(len(set(r)) == 1 for r in runs)  # each draw lasts exactly 5 steps
+    assert len({r[0] for r in runs}) > 1
+    choice.choose(q, 1.0, rng)  # a new pick, held 4 more steps ...
+    choice.reset()  # ... until the episode ends
+    assert choice.choose(q, 0.0, rng) == 1
+    # greedy choices are not held; ε = 0 ends a held pick
+    choice.choose(q, 1.0, rng)
+    assert choice.choose(q, 0.0, rng) == 1
+
+
+def test_hddpg_policy_holds_exploratory_choices_within_an_episode_only():
+    obs = {
+        "image": np.zeros((4, 64, 64), dtype=np.uint8),
+        "sensors": np.ones(6, dtype=np.float32),
+    }
+    policy = HDDPGPolicy(HDDPGConfig(meta_explore_hold=10), IMAGE)
+    policy.set_exploration(epsilon=1.0)
+    episodes = []
+    for _ in range(6):
+        policy.begin_episode()
+        episodes.append([policy.act(obs, explore=True).actor for _ in range(10)])
+    assert all(len(set(e)) == 1 for e in episodes)
+    assert len({e[0] for e in episodes}) > 1
+    with pytest.raises(ConfigError, match="meta_explore_hold"):
+        HDDPGConfig(meta_explore_hold=0)
