@@ -144,7 +144,7 @@ def run_heldout(
         "reward_std": float(np.std(rewards)),
         "steps_mean": float(np.mean(steps)),
         "events": dict(sorted(events.items())),
-        **choice_figures(actors),
+        **(choice_figures(actors) if policy.n_actors > 1 else {}),  # DDPG: one actor
         "_trajectories": trajectories,
     }
 

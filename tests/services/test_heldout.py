@@ -64,3 +64,18 @@ def test_choice_figures_count_every_step_and_the_changes_within_episodes():
                        "switch_rate": 0.6}  # fmt: skip
     assert choice_figures([(2,) * 50]) == {"choices": {"2": 1.0}, "switch_rate": 0.0}
     assert choice_figures([]) == {}
+
+
+
+def test_a_one_actor_policy_reports_no_choices():
+    """DDPG has one actor: 'chosen at 100 % of steps' would be noise in its report."""
+    from agents.registry import algorithm
+    from services.config import load_experiment
+    from services.evaluator.heldout import run_heldout
+
+    exp = load_experiment("configs/ddpg_approach_object.toml")
+    policy = algorithm(exp.agent.algorithm).policy_cls(exp.agent.config, exp.spec.obs_spec)
+    weights = {k: v.numpy() for k, v in policy.network.state_dict().items()}
+    res = run_heldout(exp, weights, 1)
+    assert res["episodes"] == 1 and sum(res["events"].values()) == 1
+    assert "choices" not in res and "switch_rate" not in res
