@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from agents.common import checks
+from agents.common.optim import L2Style
 from agents.common.spec import THESIS_ACTION_MAX
 
 NoiseUnits = Literal["thesis", "normalized"]
@@ -61,6 +62,12 @@ class ContinuousActionConfig(OffPolicyConfig):
     (the thesis gives no θ). σ is each algorithm's own (``ou_sigma`` or, in h-DDPG, eq
     5.3's ``ou_sigma_init`` / ``ou_sigma_min``); ``noise_units`` says whether σ is in
     thesis units or of the tanh's [−1, 1] range.
+
+    Two settings h-DDPG's camera A/B found to kill a conv (docs/REPRODUCTION.md §1), here
+    so that every actor-critic can run either way; the thesis-literal values are the
+    defaults and h-DDPG re-declares the fixed ones: ``l2_style`` ("gradient": l2·W added
+    to the gradient Adam normalises; "decoupled": W ← W·(1 − lr·l2) beside Adam) and
+    ``pixel_offset`` (pixels in [0, 1] minus it; 0.5 centres them).
     """
 
     ou_theta: float = 0.15
@@ -69,8 +76,17 @@ class ContinuousActionConfig(OffPolicyConfig):
     noise_units: NoiseUnits = "thesis"
     action_dim: int = 2
     action_max: float = THESIS_ACTION_MAX
+    l2_style: L2Style = "gradient"
+    pixel_offset: float = 0.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
         checks.positive(self, "action_dim", "action_max")
         checks.non_negative(self, "ou_theta", "ou_dt")
+        checks.require(
+            self.l2_style in ("gradient", "decoupled"),
+            f"{type(self).__name__}.l2_style",
+            "'gradient' or 'decoupled'",
+            self.l2_style,
+        )
+        checks.unit_interval(self, "pixel_offset")

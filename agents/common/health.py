@@ -10,7 +10,8 @@ that visible in every run:
 - ``active``: the mean fraction of unit activations that are positive;
 - the spread of a critic's Q-values across probe states, and of its advantages
   Q(s, g) − mean_g' Q(s, g') (what decides the greedy choice);
-- the histogram of greedy choices over the probe states.
+- the histogram of greedy choices over the probe states;
+- the fraction of an actor's tanh outputs pinned at the action bound.
 
 ``ReluProbe`` hooks the modules whose outputs go through a ReLU and reduces each output
 inside the hook (the ReLU then runs in place on the same tensor: > 0 before and after
@@ -26,6 +27,7 @@ import torch
 from torch import nn
 
 from agents.common.health_report import BLIND_BELOW, DEAD_BELOW, summary, warnings
+from agents.common.layers import ActionCritic, ConvStack, MlpConv
 
 __all__ = ["BLIND_BELOW", "DEAD_BELOW", "summary", "warnings"]
 
@@ -81,31 +83,74 @@ class ReluProbe:
 @dataclass
 class QHealth:
     spread: float
-    advantage_spread: float
+    advantage_spread: float | None
     choices: list[float] = field(default_factory=list)
 
 
-def q_health(q: torch.Tensor) -> QHealth:
-    """Q-values (N probe states, G choices): their spread across states and greedy choices.
+def q_health(q: torch.Tensor, *, alternatives: bool = True) -> QHealth:
+    """Q-values (N probe states, G columns): their spread across states and greedy choices.
 
-    ``spread`` is mean_g std_s Q(s, g); ``advantage_spread`` the same of Q(s, g) − mean_g'
-    Q(s, g'), which is 0 when the state only shifts every Q alike (choices then depend on
-    the output biases alone); ``choices`` the fraction of states whose greedy choice is g.
+    ``spread`` is mean_g std_s Q(s, g). Where the columns are alternatives one of which is
+    chosen (the meta critic's actors, DQN's skills), ``advantage_spread`` is the same of
+    Q(s, g) − mean_g' Q(s, g'), which is 0 when the state only shifts every Q alike
+    (choices then depend on the output biases alone), and ``choices`` the fraction of
+    states whose greedy choice is g; per-task heads (multi-DDPG's critic, DDPG's one Q)
+    have neither.
     """
     q = q.detach().float()
+    many = q.shape[0] > 1
+    if not alternatives:
+        return QHealth(spread=float(q.std(dim=0).mean()) if many else 0.0, advantage_spread=None)
     adv = q - q.mean(dim=1, keepdim=True)
     counts = torch.bincount(q.argmax(dim=1), minlength=q.shape[1]).float()
     return QHealth(
-        spread=float(q.std(dim=0).mean()) if q.shape[0] > 1 else 0.0,
-        advantage_spread=float(adv.std(dim=0).mean()) if q.shape[0] > 1 else 0.0,
+        spread=float(q.std(dim=0).mean()) if many else 0.0,
+        advantage_spread=float(adv.std(dim=0).mean()) if many else 0.0,
         choices=(counts / q.shape[0]).tolist(),
     )
+
+
+def conv_relus(stack: ConvStack | None, prefix: str = "") -> dict[str, nn.Module]:
+    """The modules of a conv stack that a ReLU follows, by name: ``{prefix}conv{i}``, and an
+    mlpconv's 1×1 perceptrons ``{prefix}conv{i}_p{j}``; {} without a camera."""
+    out: dict[str, nn.Module] = {}
+    for i, layer in enumerate(stack.layers if stack is not None else [], 1):
+        if isinstance(layer, MlpConv):
+            out[f"{prefix}conv{i}"] = layer.conv
+            out.update({f"{prefix}conv{i}_p{j}": p for j, p in enumerate(layer.perceptrons, 1)})
+        else:
+            out[f"{prefix}conv{i}"] = layer
+    return out
+
+
+def critic_q(
+    probe: ReluProbe, name: str, critic: ActionCritic, features: torch.Tensor, action: torch.Tensor
+) -> torch.Tensor:
+    """``critic``'s Q at ``action`` (tanh units), recording its hidden layers in ``probe``
+    as ``{name}_fc1`` … (they are computed with split weights, outside a module call)."""
+    hidden = critic.hidden_layers(features, action)
+    for i, h in enumerate(hidden):
+        probe.record(f"{name}_fc{i + 1}", h)
+    q: torch.Tensor = critic.out(hidden[-1])
+    return q
+
+
+SATURATED_ABOVE = 0.99
+"""A tanh action component beyond ±this is at the action bound."""
+
+
+def saturation(actions: torch.Tensor) -> float:
+    """The fraction of an actor's tanh outputs beyond ±``SATURATED_ABOVE``: an actor pinned
+    at the bound drives at full speed whatever it sees (DDPG on the compound reward,
+    docs/REPRODUCTION.md §2) and its gradient through the tanh is nearly zero."""
+    return float((actions.detach().abs() > SATURATED_ABOVE).float().mean())
 
 
 def flat_health(
     layers: Mapping[str, LayerActivity],
     q: Mapping[str, QHealth],
     norms: Mapping[str, Mapping[str, float]],
+    extra: Mapping[str, float] | None = None,
 ) -> dict[str, float]:
     """One flat ``{name: value}`` dict (the learner's metrics gauges and health.jsonl rows)."""
     out: dict[str, float] = {}
@@ -114,10 +159,12 @@ def flat_health(
         out[f"active.{name}"] = a.active
     for name, h in q.items():
         out[f"{name}.q_spread"] = h.spread
-        out[f"{name}.advantage_spread"] = h.advantage_spread
+        if h.advantage_spread is not None:
+            out[f"{name}.advantage_spread"] = h.advantage_spread
         for g, c in enumerate(h.choices):
             out[f"{name}.choice_{g}"] = c
     for owner, values in norms.items():
         for k, v in values.items():
             out[f"{owner}.{k}"] = v
+    out.update(extra or {})
     return out

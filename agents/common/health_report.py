@@ -13,20 +13,25 @@ BLIND_BELOW = 1e-3
 
 
 def warnings(health: Mapping[str, float]) -> list[str]:
-    """Readable warnings from a flat health dict: dead layers, blind critics."""
+    """Readable warnings from a flat health dict: dead layers, blind critics — by their
+    advantage spread where the critic chooses between columns, else by their Q spread."""
     out = []
     for key, value in health.items():
         if key.startswith("alive.") and value < DEAD_BELOW:
             out.append(f"{key[6:]} dead ({value:.0%} of units alive)")
-        elif key.endswith(".advantage_spread") and value < BLIND_BELOW:
-            critic = key.removesuffix(".advantage_spread")
+            continue
+        critic, _, figure = key.rpartition(".")
+        choosing = f"{critic}.advantage_spread" in health
+        blind_figure = "advantage_spread" if choosing else "q_spread"
+        if figure == blind_figure and value < BLIND_BELOW:
             out.append(f"{critic} blind (Q varies {value:.1e} across states)")
     return out
 
 
 def summary(values: Mapping[str, float], prefix: str = "") -> str | None:
     """One compact line: alive fraction per layer, the meta Q's spread and greedy choices
-    (``prefix``: how the keys start, e.g. ``"health."`` in metrics gauges); None if empty."""
+    (else the critic's Q spread), the actors' outputs at the bound (``prefix``: how the
+    keys start, e.g. ``"health."`` in metrics gauges); None if empty."""
     alive = {k[len(prefix) + 6 :]: v for k, v in values.items() if k.startswith(f"{prefix}alive.")}
     if not alive:
         return None
@@ -39,6 +44,11 @@ def summary(values: Mapping[str, float], prefix: str = "") -> str | None:
             f"meta_q spread {values.get(f'{meta}q_spread', 0.0):.3g} adv {spread:.3g} "
             f"choices {'/'.join(f'{c:.0%}' for c in choices)}"
         )
+    elif (critic := values.get(f"{prefix}critic_q.q_spread")) is not None:
+        parts.append(f"critic_q spread {critic:.3g}")
+    saturated = [v for k, v in values.items() if k.startswith(prefix) and k.endswith(".saturated")]
+    if saturated:
+        parts.append(f"actors at bound {'/'.join(f'{v:.0%}' for v in saturated)}")
     return "alive: " + " | ".join(parts)
 
 

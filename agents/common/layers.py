@@ -352,9 +352,10 @@ class FeatureTrunk(nn.Module):
         sensor_fusion: bool,
         sensor_scale: Sequence[float],
         perceptrons: int = 2,
+        pixel_offset: float = 0.0,
     ) -> None:
         super().__init__()
-        self.image, self.reduce = image, reduce
+        self.image, self.reduce, self.pixel_offset = image, reduce, pixel_offset
         self.sensor_fusion = sensor_fusion or not image
         self.sensors = SensorScale(sensor_scale)
         self.convs = ConvStack(frame_stack, layers, perceptrons) if image else None
@@ -367,7 +368,7 @@ class FeatureTrunk(nn.Module):
     def forward(self, image: torch.Tensor | None, sensors: torch.Tensor) -> torch.Tensor:
         parts = []
         if self.convs is not None:
-            maps = self.convs(image_to_float(image))
+            maps = self.convs(image_to_float(image, self.pixel_offset))
             parts.append(
                 flatten_maps(maps) if self.reduce == "flatten" else global_pool(maps, self.reduce)
             )

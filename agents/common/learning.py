@@ -95,6 +95,14 @@ class LearnerBase(Generic[C, N]):
         """Network health on fixed probe states (``agents/common/health.py``); {} if none."""
         return {}
 
+    def _measured_norms(self) -> dict[str, dict[str, float]]:
+        """Each owner's norms of its latest measured update (health rows carry them); the
+        next update measures its gradients again."""
+        norms = {name: o.norms for name, o in self.owners.items() if o.norms}
+        for o in self.owners.values():
+            o.measure = True
+        return norms
+
     def export_weights(self) -> dict[str, npt.NDArray[np.float32]]:
         """The acting weights as named float32 arrays: what ``Policy.load_weights`` takes."""
         return export_weights(self.networks.acting)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import torch
 
+from agents.common import health
 from agents.common.batch import Batch, TensorBatch
 from agents.common.learning import Exploration, LearnerBase, metrics, named
 from agents.common.optim import Owner
@@ -37,6 +38,7 @@ def parameter_owners(net: DDPGNetworks, config: DDPGConfig) -> dict[str, Owner]:
     """
     critic = named(net.critic, "critic")
     actor = named(net.acting.actor, "acting.actor")
+    style = config.l2_style
     if config.sharing == "none":
         assert net.critic_trunk is not None  # built exactly when sharing == "none"
         critic += named(net.critic_trunk, "critic_trunk")
@@ -46,8 +48,8 @@ def parameter_owners(net: DDPGNetworks, config: DDPGConfig) -> dict[str, Owner]:
         if config.sharing == "co_trained":
             actor += named(net.acting.trunk, "acting.trunk")
     return {
-        "critic": Owner("critic", critic, config.critic_lr, l2=config.critic_l2),
-        "actor": Owner("actor", actor, config.actor_lr, l2=config.actor_l2),
+        "critic": Owner("critic", critic, config.critic_lr, l2=config.critic_l2, l2_style=style),
+        "actor": Owner("actor", actor, config.actor_lr, l2=config.actor_l2, l2_style=style),
     }
 
 
@@ -124,6 +126,31 @@ class DDPGLearner(LearnerBase[DDPGConfig, DDPGNetworks]):
         self._soft_update(self.config.tau)
         self.update_count += 1
         return metrics(critic_loss=critic_loss, actor_loss=actor_loss, q_mean=q.mean())
+
+    # -- health -------------------------------------------------------------------------
+    @torch.no_grad()
+    def health(self, probe: Batch) -> dict[str, float]:
+        """What the networks do on ``probe`` (fixed replay states): every conv and FC
+        layer's alive/active fractions (``actor_``/``critic_`` convs when each network has
+        its own), the critic's Q spread across states at the recorded actions, how often
+        the actor's output sits at the action bound, and the owners' norms of the latest
+        measured update (``agents/common/health.py``)."""
+        tb = self._tensors(probe, None, self.config.action_dim)
+        net = self.networks
+        own = net.critic_trunk is not None
+        modules = health.conv_relus(net.acting.trunk.convs, "actor_" if own else "")
+        if net.critic_trunk is not None:
+            modules.update(health.conv_relus(net.critic_trunk.convs, "critic_"))
+        for i, layer in enumerate(net.acting.actor.layers[:-1]):
+            modules[f"actor_fc{i + 1}"] = layer
+        with health.ReluProbe(modules) as relus:
+            f_critic = net.critic_features(tb.image, tb.sensors)
+            f_actor = f_critic if net.shared else net.acting.trunk(tb.image, tb.sensors)
+            action = tb.action / self.config.action_max
+            q = health.critic_q(relus, "critic", net.critic, f_critic, action)
+            saturated = {"actor.saturated": health.saturation(net.acting.action(f_actor))}
+        critic_q = {"critic_q": health.q_health(q, alternatives=False)}
+        return health.flat_health(relus.layers, critic_q, self._measured_norms(), saturated)
 
     def exploration(self, env_steps: int) -> Exploration:
         """DDPG explores with a constant OU σ (Lillicrap et al.)."""

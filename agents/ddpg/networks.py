@@ -41,6 +41,7 @@ def make_trunk(config: DDPGConfig, spec: ObsSpec) -> FeatureTrunk:
         sensor_fusion=config.sensor_fusion,
         sensor_scale=config.sensor_scale,
         perceptrons=config.mlpconv_perceptrons,
+        pixel_offset=config.pixel_offset,
     )
 
 

@@ -7,6 +7,7 @@ from typing import Literal
 
 from agents.common import checks
 from agents.common.config import ContinuousActionConfig, NoiseUnits
+from agents.common.optim import L2Style
 
 
 @dataclass(frozen=True)
@@ -71,7 +72,7 @@ class HDDPGConfig(ContinuousActionConfig):
     meta_l2: float = 0.01
     basic_l2: float = 0.01
     actor_l2: float = 0.0
-    l2_style: Literal["gradient", "decoupled"] = "decoupled"
+    l2_style: L2Style = "decoupled"
     shared_conv_lr: float | None = None
     meta_loss: Literal["mse", "huber"] = "mse"
     pixel_offset: float = 0.5
@@ -100,12 +101,6 @@ class HDDPGConfig(ContinuousActionConfig):
         )
         checks.non_negative(self, "meta_l2", "basic_l2", "actor_l2", "mlpconv_perceptrons")
         checks.require(
-            self.l2_style in ("gradient", "decoupled"),
-            "HDDPGConfig.l2_style",
-            "'gradient' or 'decoupled'",
-            self.l2_style,
-        )
-        checks.require(
             self.meta_loss in ("mse", "huber"),
             "HDDPGConfig.meta_loss",
             "'mse' or 'huber'",
@@ -113,7 +108,6 @@ class HDDPGConfig(ContinuousActionConfig):
         )
         if self.shared_conv_lr is not None:
             checks.positive(self, "shared_conv_lr")
-        checks.unit_interval(self, "pixel_offset")
         checks.require(
             self.meta_init in ("lillicrap", "he"),
             "HDDPGConfig.meta_init",

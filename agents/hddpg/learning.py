@@ -190,15 +190,10 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
             maps = a.shared_maps(tb.image)
             q_meta = a.meta_q(maps, tb.sensors)
             features = a.basic_features(maps, tb.sensors)
-            hidden = critic.hidden_layers(features, tb.action / self.config.action_max)
-            for i, h in enumerate(hidden):
-                probe_relus.record(f"basic_fc{i + 1}", h)
-            q_basic = critic.out(hidden[-1])
+            action = tb.action / self.config.action_max
+            q_basic = health.critic_q(probe_relus, "basic", critic, features, action)
         q = {"meta_q": health.q_health(q_meta), "basic_q": health.q_health(q_basic)}
-        norms = {name: o.norms for name, o in self.owners.items() if o.norms}
-        for o in self.owners.values():
-            o.measure = True  # the next update measures its gradients
-        return health.flat_health(probe_relus.layers, q, norms)
+        return health.flat_health(probe_relus.layers, q, self._measured_norms())
 
     def exploration(self, env_steps: int) -> Exploration:
         """σ_g from eq 5.3 on the latest test scores, ε from the linear schedule."""

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import torch
 
+from agents.common import health
 from agents.common.batch import Batch, TensorBatch
 from agents.common.learning import Exploration, LearnerBase, metrics, named
 from agents.common.optim import Owner
@@ -40,13 +41,16 @@ def parameter_owners(net: MultiDDPGNetworks, config: MultiDDPGConfig) -> dict[st
     critic = named(net.critic, "critic") + named(net.acting.trunk, "acting.trunk")
     actors = named(net.acting.actors, "acting.actors")
     return {
-        "critic": Owner("critic", critic, config.critic_lr, l2=config.critic_l2),
+        "critic": Owner(
+            "critic", critic, config.critic_lr, l2=config.critic_l2, l2_style=config.l2_style
+        ),
         "actors": Owner(
             "actors",
             actors,
             config.actor_lr,
             grouped=[n for n, _ in actors],
             l2=config.actor_l2,
+            l2_style=config.l2_style,
         ),
     }
 
@@ -117,6 +121,24 @@ class MultiDDPGLearner(LearnerBase[MultiDDPGConfig, MultiDDPGNetworks]):
             q_mean=q_heads.mean(),
             **{f"q_mean_{g}": q_heads[g] for g in range(self.n_actors)},
         )
+
+    # -- health -------------------------------------------------------------------------
+    @torch.no_grad()
+    def health(self, probe: Batch) -> dict[str, float]:
+        """What the networks do on ``probe`` (fixed replay states): the shared conv's and
+        the critic's alive/active fractions, each head's Q spread across states at the
+        recorded actions, how often each actor's output sits at the action bound, and the
+        owners' norms of the latest measured update (``agents/common/health.py``)."""
+        tb = self._tensors(probe, self.n_actors, self.config.action_dim)
+        net = self.networks
+        with health.ReluProbe(health.conv_relus(net.acting.trunk.convs)) as relus:
+            features = net.acting.trunk(tb.image, tb.sensors)
+            action = tb.action / self.config.action_max
+            q = health.critic_q(relus, "critic", net.critic, features, action)
+        actions = net.acting.all_actions(features)
+        saturated = {f"actor_{g}.saturated": health.saturation(a) for g, a in enumerate(actions)}
+        critic_q = {"critic_q": health.q_health(q, alternatives=False)}
+        return health.flat_health(relus.layers, critic_q, self._measured_norms(), saturated)
 
     def exploration(self, env_steps: int) -> Exploration:
         """§4 keeps one constant OU σ for every actor (Table 4-1)."""

@@ -35,6 +35,7 @@ class MultiDDPGActing(nn.Module):
             sensor_fusion=config.sensor_fusion,
             sensor_scale=config.sensor_scale,
             perceptrons=config.mlpconv_perceptrons,
+            pixel_offset=config.pixel_offset,
         )
         self.actors = GroupedMlp(
             config.n_actors,

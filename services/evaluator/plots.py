@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -107,9 +108,6 @@ def _gaps(x: list[float]) -> list[float]:
     return [b - a for a, b in itertools.pairwise(x) if b > a] or [10.0]
 
 
-HEALTH_LAYERS = ("conv1", "conv2", "conv3", "mlpconv", "meta_fc1", "meta_fc2", "basic_fc1")
-
-
 def read_health_log(path: Path) -> list[dict[str, Any]]:
     """Rows of a ``health.jsonl`` (the learner's, or ``services.inprocess --out``)."""
     return [
@@ -117,31 +115,49 @@ def read_health_log(path: Path) -> list[dict[str, Any]]:
     ]
 
 
+def health_layers(rows: list[dict[str, Any]]) -> list[str]:
+    """The layers a health figure draws: every layer the run measured, in its order, but
+    the mlpconvs' 1×1 perceptrons (they follow their conv)."""
+    measured = dict.fromkeys(k[6:] for r in rows for k in r if k.startswith("alive."))
+    return [layer for layer in measured if not re.search(r"_p\d+$", layer)]
+
+
+def blindness_key(rows: list[dict[str, Any]]) -> str:
+    """What tells a blind critic: the meta critic's advantage spread where there is one,
+    else the first critic's Q spread across states."""
+    keys = dict.fromkeys(k for r in rows for k in r)
+    if "meta_q.advantage_spread" in keys:
+        return "meta_q.advantage_spread"
+    return next((k for k in keys if k.endswith(".q_spread")), "meta_q.advantage_spread")
+
+
 def plot_health(runs: dict[str, list[dict[str, Any]]], out: Path, title: str = "") -> Path | None:
     """Network health against learner updates, one column per run: the alive fraction of
-    each ReLU layer (top) and the meta critic's advantage spread across probe states
-    (bottom, log scale) — a dead conv or a blind meta critic shows at a glance."""
+    each ReLU layer (top) and the critic's spread across probe states (bottom, log scale:
+    h-DDPG's meta advantage spread, else the critic's Q spread) — a dead conv or a blind
+    critic shows at a glance."""
     runs = {name: rows for name, rows in runs.items() if rows}
     if not runs:
         return None
     fig, axes = plt.subplots(
         2, len(runs), figsize=(4.2 * len(runs), 6), squeeze=False, sharex="col", sharey="row"
     )
+    blind = blindness_key(next(iter(runs.values())))
     for col, (name, rows) in enumerate(runs.items()):
         x = [r["updates"] for r in rows]
         top, bottom = axes[0][col], axes[1][col]
-        for layer, style in zip(HEALTH_LAYERS, itertools.cycle(["-", "--", ":"]), strict=False):
+        styles = itertools.cycle(["-", "--", ":"])
+        for layer, style in zip(health_layers(rows), styles, strict=False):
             key = f"alive.{layer}"
-            if any(key in r for r in rows):
-                top.plot(x, [r.get(key, float("nan")) for r in rows], style, label=layer)
+            top.plot(x, [r.get(key, float("nan")) for r in rows], style, label=layer)
         top.set_title(name, fontsize=9)
         top.set_ylim(-0.03, 1.03)
-        spread = [max(r.get("meta_q.advantage_spread", 0.0), 1e-9) for r in rows]
+        spread = [max(r.get(blind, 0.0), 1e-9) for r in rows]
         bottom.semilogy(x, spread, color="k")
         bottom.axhline(1e-3, color="tab:red", lw=0.8, ls="--")
         bottom.set_xlabel("learner updates")
     axes[0][0].set_ylabel("fraction of units alive")
-    axes[1][0].set_ylabel("meta Q advantage spread\n(red: blind below 1e-3)")
+    axes[1][0].set_ylabel(f"{blind.replace('_', ' ')}\n(red: blind below 1e-3)")
     axes[0][-1].legend(fontsize=7, loc="lower right")
     if title:
         fig.suptitle(title, fontsize=10)

@@ -29,6 +29,7 @@ def test_ddpg_defaults_are_lillicrap_hyper_parameters():
         True,
         "avg",
     )
+    assert (c.l2_style, c.pixel_offset) == ("gradient", 0.0)  # as Lillicrap's TensorFlow
 
 
 def test_multi_ddpg_defaults_are_table_4_1():
@@ -42,6 +43,7 @@ def test_multi_ddpg_defaults_are_table_4_1():
     )
     assert (c.ou_sigma, c.max_episodes, c.max_episode_steps, c.tau) == (0.12, 5000, 100, 0.001)
     assert (c.critic_hidden, c.actor_hidden) == ((400, 300), (300, 200))
+    assert (c.l2_style, c.pixel_offset) == ("gradient", 0.0)  # thesis-literal until an A/B
 
 
 def test_hddpg_defaults_are_table_5_1():
@@ -93,6 +95,10 @@ def test_bad_values_name_the_key():
         load_config("ddpg", {"critic_action_layer": 2})
     with pytest.raises(ConfigError, match="basic_mlpconv_kernel"):
         load_config("hddpg", {"basic_mlpconv_kernel": 5})
+    with pytest.raises(ConfigError, match=r"agent\.l2_style"):
+        load_config("multi_ddpg", {"l2_style": "adamw"})
+    with pytest.raises(ConfigError, match=r"agent\.pixel_offset"):
+        load_config("ddpg", {"pixel_offset": 2.0})
     with pytest.raises(ConfigError, match="unknown 'ppo'"):
         algorithm("ppo")
 

@@ -82,3 +82,57 @@ def test_the_norms_of_an_update_separate_the_td_and_l2_gradients(probe):
     )
     assert values["meta_critic.grad_td_norm"] > 0
     assert "meta_critic.l2_over_td.acting.meta_critic.layers.0" in values
+
+
+BASIC3 = ObsSpec(frame_stack=3, image=True, sensor_dim=6)
+
+
+def test_multi_ddpg_health_names_its_mlpconv_stack_and_critic(make_batch):
+    from agents.multi_ddpg.config import MultiDDPGConfig
+    from agents.multi_ddpg.learning import MultiDDPGLearner
+
+    learner = MultiDDPGLearner(MultiDDPGConfig(), BASIC3, device="cpu")
+    probe = make_batch(BASIC3, 3, 64, np.random.default_rng(0))
+    values = learner.health(probe)
+    names = {k[6:] for k in values if k.startswith("alive.")}
+    assert names == {
+        "conv1", "conv1_p1", "conv1_p2", "conv2", "conv3", "conv3_p1", "conv3_p2",
+        "critic_fc1", "critic_fc2",
+    }  # fmt: skip
+    assert not [w for w in health.warnings(values) if "dead" in w]
+    # per-task heads: a spread across states, no choice between them
+    assert values["critic_q.q_spread"] > 0 and "critic_q.advantage_spread" not in values
+    assert [values[f"actor_{g}.saturated"] for g in range(3)] == [0.0, 0.0, 0.0]
+    line = health.summary(values)
+    assert line is not None and "critic_fc2" in line and "critic_q spread" in line
+    assert line.endswith("actors at bound 0%/0%/0%")
+    with torch.no_grad():
+        learner.networks.acting.trunk.convs.layers[1].bias.fill_(-1e3)
+        learner.networks.critic.layers[1].bias.fill_(-1e3)  # where the action enters
+    values = learner.health(probe)
+    warnings = health.warnings(values)
+    assert "conv2 dead (0% of units alive)" in warnings
+    assert "critic_fc2 dead (0% of units alive)" in warnings
+    assert values["critic_q.q_spread"] < 1e-6  # nothing of the state reaches Q
+    assert any(w.startswith("critic_q blind") for w in warnings)
+
+
+@pytest.mark.parametrize("sharing", ["critic_only", "none"])
+def test_ddpg_health_shows_an_actor_pinned_at_the_bound(make_batch, sharing):
+    from agents.ddpg.config import DDPGConfig
+    from agents.ddpg.learning import DDPGLearner
+
+    learner = DDPGLearner(DDPGConfig(sharing=sharing), BASIC3, device="cpu")
+    probe = make_batch(BASIC3, 3, 64, np.random.default_rng(0))
+    values = learner.health(probe)
+    convs = {"conv1", "conv2", "conv3", "conv3_p1", "conv3_p2"}
+    expected = {f"actor_{c}" for c in convs} | {f"critic_{c}" for c in convs}
+    names = {k[6:] for k in values if k.startswith("alive.")}
+    assert names == (expected if sharing == "none" else convs) | {
+        "actor_fc1", "actor_fc2", "critic_fc1", "critic_fc2",
+    }  # fmt: skip
+    assert values["actor.saturated"] == 0.0
+    assert not [w for w in health.warnings(values) if "dead" in w]
+    with torch.no_grad():
+        learner.networks.acting.actor.layers[-1].bias.fill_(10.0)  # tanh(10) = 1 − 4e-9
+    assert learner.health(probe)["actor.saturated"] == 1.0

@@ -48,3 +48,22 @@ def test_pixel_offset_centres_the_image():
     image = torch.tensor([0, 255], dtype=torch.uint8).view(1, 1, 1, 2)
     assert image_to_float(image).flatten().tolist() == [0.0, 1.0]
     assert image_to_float(image, 0.5).flatten().tolist() == [-0.5, 0.5]
+
+
+@pytest.mark.parametrize("name", ["ddpg", "multi_ddpg"])
+def test_the_camera_fixes_of_h_ddpg_reach_every_actor_critic(name):
+    """l2_style and pixel_offset are settings of DDPG and multi-DDPG too: the trunk sees
+    centred pixels and every optimiser shrinks its weights beside Adam."""
+    from agents.common.spec import ObsSpec
+    from agents.registry import algorithm, load_config
+
+    spec = ObsSpec(frame_stack=3, image=True, sensor_dim=6)
+    config = load_config(name, {"l2_style": "decoupled", "pixel_offset": 0.5})
+    learner = algorithm(name).learner_cls(config, spec, device="cpu")
+    assert {o.l2_style for o in learner.owners.values()} == {"decoupled"}
+    trunk = learner.networks.acting.trunk
+    image = torch.full((1, 3, 64, 64), 255, dtype=torch.uint8)
+    sensors = torch.zeros(1, 6)
+    centred = trunk(image, sensors)
+    trunk.pixel_offset = 0.0
+    assert not torch.equal(centred, trunk(image, sensors))

@@ -247,3 +247,25 @@ def test_learning_curves_are_drawn_from_the_eval_log(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 5000
     assert plot_learning_curves([], tmp_path / "none.png") is None
     assert json.loads(lines[2])["actor_reward_per_action"] == [0.1, 0.1]
+
+
+def test_the_health_figure_draws_the_layers_and_critic_each_algorithm_measures(tmp_path):
+    from services.evaluator.plots import blindness_key, health_layers, plot_health
+
+    hddpg = [
+        {
+            "updates": 0,
+            "alive.conv1": 1.0,
+            "alive.mlpconv_p1": 1.0,
+            "alive.meta_fc1": 0.5,
+            "basic_q.q_spread": 0.1,
+            "meta_q.advantage_spread": 0.2,
+        }
+    ]
+    multi = [{"updates": 0, "alive.conv1": 1.0, "alive.conv1_p1": 1.0, "alive.conv2": 0.9,
+              "alive.critic_fc1": 0.8, "critic_q.q_spread": 0.3}]  # fmt: skip
+    assert health_layers(hddpg) == ["conv1", "meta_fc1"]
+    assert health_layers(multi) == ["conv1", "conv2", "critic_fc1"]
+    assert blindness_key(hddpg) == "meta_q.advantage_spread"
+    assert blindness_key(multi) == "critic_q.q_spread"
+    assert plot_health({"m": multi}, tmp_path / "h.png").stat().st_size > 1000

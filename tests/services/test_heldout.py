@@ -66,7 +66,6 @@ def test_choice_figures_count_every_step_and_the_changes_within_episodes():
     assert choice_figures([]) == {}
 
 
-
 def test_a_one_actor_policy_reports_no_choices():
     """DDPG has one actor: 'chosen at 100 % of steps' would be noise in its report."""
     from agents.registry import algorithm
