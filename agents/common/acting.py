@@ -200,6 +200,11 @@ class HeldEpsilonGreedy:
         """A new episode: nothing held."""
         self._left = 0
 
+    @property
+    def holding(self) -> int:
+        """How many more steps the current exploratory pick is kept (0: none held)."""
+        return self._left
+
     def choose(self, q: npt.NDArray[np.floating], epsilon: float, rng: np.random.Generator) -> int:
         """The held exploratory index while one is held and ε > 0, else an ε-greedy draw."""
         if self._left > 0 and epsilon > 0.0:

@@ -19,6 +19,7 @@ from collections import Counter
 
 import numpy as np
 
+from agents.common.acting import HeldEpsilonGreedy
 from scenarios.tasks import SKILL_ACTIONS
 from services.sim.scripted import SKILLS, run_episode
 from services.sim.world import GroundTruth
@@ -28,24 +29,20 @@ SHOWN = ("success", "crash", "time_limit")  # the table's own columns; "other": 
 
 class RandomSkills:
     """A uniformly random skill of the four, kept for ``hold`` steps, then drawn again
-    (the same skill may be drawn again)."""
+    (the same skill may be drawn again): h-DDPG's meta choice at ε = 1 with
+    ``agent.meta_explore_hold = hold``, made by the same ``HeldEpsilonGreedy``."""
 
     def __init__(self, hold: int, seed: int = 0) -> None:
-        if hold < 1:
-            raise ValueError(f"hold: expected a positive number of steps, got {hold}")
-        self.hold = hold
+        self.choice = HeldEpsilonGreedy(hold)
         self.rng = np.random.default_rng(seed)
-        self.skill, self.left = SKILLS[0], 0
+        self.q = np.zeros(len(SKILLS))  # no critic: every choice is exploratory
 
     def begin_episode(self) -> None:
-        self.left = 0
+        self.choice.reset()
 
     def act(self, truth: GroundTruth) -> np.ndarray:
-        if self.left == 0:
-            self.skill = SKILLS[int(self.rng.integers(len(SKILLS)))]
-            self.left = self.hold
-        self.left -= 1
-        return np.asarray(SKILL_ACTIONS[self.skill], dtype=np.float32)
+        skill = SKILLS[self.choice.choose(self.q, 1.0, self.rng)]
+        return np.asarray(SKILL_ACTIONS[skill], dtype=np.float32)
 
 
 def outcome_rates(scenario: str, hold: int, episodes: int) -> dict[str, float]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from hddpg.errors import ConfigError
 from scenarios.tasks import SKILL_ACTIONS
 from services.sim.random_skills import RandomSkills, outcome_rates
 from services.sim.scripted import SKILLS
@@ -25,12 +26,13 @@ def test_each_choice_is_kept_for_hold_steps_and_a_new_episode_draws_again(hold: 
     assert all(len(set(b)) == 1 for b in blocks)  # constant within a hold
     assert set(seq) <= set(SKILLS) and len(set(seq)) > 1  # random across holds
     controller.act(None)  # mid-hold ...
+    assert controller.choice.holding == hold - 1
     controller.begin_episode()
-    assert controller.left == 0  # ... a new episode starts with a fresh draw
+    assert controller.choice.holding == 0  # ... a new episode starts with a fresh draw
 
 
 def test_a_hold_below_one_step_is_refused() -> None:
-    with pytest.raises(ValueError, match="hold: expected a positive number of steps, got 0"):
+    with pytest.raises(ConfigError, match="hold: expected an integer >= 1, got 0"):
         RandomSkills(0)
 
 
