@@ -174,8 +174,9 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
     def health(self, probe: Batch) -> dict[str, float]:
         """What the networks do on ``probe`` (fixed replay states): every ReLU layer's
         alive/active fractions, the meta critic's Q spread and greedy choices, the basic
-        critic's Q spread at the recorded actions, and the owners' norms of the latest
-        measured update (``agents/common/health.py``)."""
+        critic's Q spread at the recorded actions, how often each actor's output sits at
+        the action bound, and the owners' norms of the latest measured update
+        (``agents/common/health.py``)."""
         tb = self._tensors(probe, self.n_actors, self.config.action_dim)
         a, critic = self.networks.acting, self.networks.basic_critic
         relus: dict[str, torch.nn.Module] = {}
@@ -193,7 +194,9 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
             action = tb.action / self.config.action_max
             q_basic = health.critic_q(probe_relus, "basic", critic, features, action)
         q = {"meta_q": health.q_health(q_meta), "basic_q": health.q_health(q_basic)}
-        return health.flat_health(probe_relus.layers, q, self._measured_norms())
+        actions = a.all_actions(features)
+        saturated = {f"actor_{g}.saturated": health.saturation(x) for g, x in enumerate(actions)}
+        return health.flat_health(probe_relus.layers, q, self._measured_norms(), saturated)
 
     def exploration(self, env_steps: int) -> Exploration:
         """σ_g from eq 5.3 on the latest test scores, ε from the linear schedule."""

@@ -39,6 +39,7 @@ def test_a_fresh_h_ddpg_learner_reports_every_relu_layer_alive(probe):
     }  # fmt: skip
     assert all(values[f"alive.{n}"] > 0.3 for n in names)
     assert not [w for w in health.warnings(values) if "dead" in w]
+    assert [values[f"actor_{g}.saturated"] for g in range(4)] == [0.0] * 4
 
 
 def test_killing_the_meta_critics_first_layer_is_reported(probe):
