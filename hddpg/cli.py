@@ -98,6 +98,12 @@ def _watch(argv: list[str] | None) -> int:
     return main(argv)
 
 
+def _health(argv: list[str] | None) -> int:
+    from services.health_check import main
+
+    return main(argv)
+
+
 def _learner(argv: list[str] | None) -> int:
     from services.learner.__main__ import main
 
@@ -130,6 +136,7 @@ COMMANDS: dict[str, Command] = {
     "eval": Command(
         _eval, "held-out test of a run's saved policy: success with a Wilson 95 % interval"
     ),
+    "health": Command(_health, "network health of a run's newest checkpoint: live units, Q spread"),
     "report": Command(_report, "Table 5-2 and its figures, rebuilt from the committed results"),
     "play": Command(_play, "film a run's saved policy: MP4 of top view and camera, trajectories"),
     "params": Command(_params, "print the parameter-count table against the thesis's figures"),

@@ -1,0 +1,90 @@
+"""A run's network health, measured after the fact from its newest checkpoint.
+
+Runs made before their learner measured health (DDPG and multi-DDPG before 2e75a52)
+have no ``health.jsonl``, but their checkpoints hold the networks. The probe is what the
+learner service would use: ``PROBE_STATES`` replay states — the checkpoint's replay when
+it was saved with one, else transitions acted afresh in the run's own scenario by the
+checkpoint's policy with the exploration it had reached (``services.inprocess``'s loop,
+no learner update in between).
+
+    hddpg health RUN [--runs-dir runs] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from agents.common import health
+from agents.common.device import configure_cpu
+from hddpg.errors import ConfigError
+from services.config import load_experiment
+from services.learner.checkpoint import load_newest
+from services.learner.core import PROBE_STATES
+from services.runs import RunFolder
+
+
+def checkpoint_health(folder: RunFolder) -> dict[str, Any]:
+    """Health of ``folder``'s newest usable checkpoint (``ConfigError`` if it has none)."""
+    from services.inprocess import InProcessLoop
+
+    if not folder.exists():
+        raise ConfigError(f"health: no run {folder.run_id!r} in {folder.root} (no config.toml)")
+    ckpt = load_newest(folder.checkpoints)
+    if ckpt is None:
+        raise ConfigError(
+            f"health: run {folder.run_id!r} has no checkpoint in {folder.checkpoints}"
+        )
+    loop = InProcessLoop(load_experiment(folder.config))
+    try:
+        core = loop.core
+        core.restore(ckpt.state, ckpt.replay)
+        probe = "replay" if ckpt.replay is not None else "acted"
+        loop.weights.offer(core.learner.export_weights())
+        loop.acting.run(lambda: len(core.replay) >= PROBE_STATES)
+        values = core.measure_health()
+    finally:
+        loop.close()
+    return {
+        "run": folder.run_id,
+        "checkpoint": ckpt.path.name,
+        "updates": core.update_count,
+        "episodes": int(ckpt.state["episodes"]),
+        "probe": probe,
+        **values,
+        "warnings": health.warnings(values),
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="hddpg health", description=__doc__)
+    p.add_argument("run")
+    p.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    p.add_argument(
+        "--out", type=Path, default=None, help="JSON file (default: RUN/health-checkpoint.json)"
+    )
+    p.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's)")
+    args = p.parse_args(argv)
+    configure_cpu(args.threads)
+    folder = RunFolder(args.runs_dir, args.run)
+    res = checkpoint_health(folder)
+    out = args.out or folder.path / "health-checkpoint.json"
+    out.write_text(json.dumps(res, indent=1) + "\n")
+    print(
+        f"{res['run']} ({res['checkpoint']}, {res['updates']} updates, episode {res['episodes']}, "
+        f"probe: {res['probe']} states)"
+    )
+    print(f"  {health.summary(res)}")
+    for w in res["warnings"]:
+        print(f"  WARNING: {w}")
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    from hddpg.entry import run_entry
+
+    raise SystemExit(run_entry(main))
