@@ -4,12 +4,12 @@
 
 Copies what a reviewer needs and nothing large: ``config.toml``, ``run.json``,
 ``eval.jsonl``, ``health.jsonl``, ``plots/learning_curves.png``, ``policies/*.json``
-(which tests the kept policies come from, not the weights) and every
-``heldout-*.json`` / ``.png``; ``health.jsonl`` thinned to ``HEALTH_ROWS`` evenly spaced
-rows (a run writes one every 10 s, ~1 MB an hour), and ``health.png`` drawn from all of
-it; and ``training.json``, how the training episodes ended by eighths of the run
-(services/evaluator/outcomes.py, from the simulators' TensorBoard files). Never
-checkpoints, replay or weights.
+(which tests the kept policies come from, not the weights), every ``heldout-*.json`` /
+``.png`` and ``health-checkpoint.json`` (``hddpg health``); ``health.jsonl`` thinned to
+``HEALTH_ROWS`` evenly spaced rows (a run writes one every 10 s, ~1 MB an hour), and
+``health.png`` drawn from all of it; and ``training.json``, how the training episodes
+ended by eighths of the run (services/evaluator/outcomes.py, from the simulators'
+TensorBoard files). Never checkpoints, replay or weights.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ def publish(folder: RunFolder, dest: Path) -> list[Path]:
         raise ConfigError(f"run {folder.run_id!r}: {folder.config} does not exist")
     dest.mkdir(parents=True, exist_ok=True)
     sources = [folder.config, folder.info, folder.eval_log, folder.health_log]
+    sources.append(folder.path / "health-checkpoint.json")
     sources.append(folder.plots / "learning_curves.png")
     sources += sorted(folder.policies.glob("*.json")) if folder.policies.is_dir() else []
     sources += sorted(folder.path.glob("heldout-*.json")) + sorted(

@@ -64,8 +64,9 @@ def test_publish_copies_the_small_artefacts_and_the_training_table(
     run: RunFolder, tmp_path: Path
 ) -> None:
     dest = tmp_path / "docs" / "results" / "r0"
+    (run.path / "health-checkpoint.json").write_text('{"alive.conv1": 1.0}\n')
     written = {p.name for p in publish(run, dest)}
-    assert {"config.toml", "eval.jsonl", "training.json"} <= written
+    assert {"config.toml", "eval.jsonl", "training.json", "health-checkpoint.json"} <= written
     assert not any(p.suffix == ".pt" for p in dest.rglob("*"))  # never checkpoints
     training = json.loads((dest / "training.json").read_text())
     assert [p["success"] for p in training["parts"]] == [0.0] * 4 + [0.5] * 4
