@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import re
 from pathlib import Path
 from typing import Any
 
@@ -116,10 +115,9 @@ def read_health_log(path: Path) -> list[dict[str, Any]]:
 
 
 def health_layers(rows: list[dict[str, Any]]) -> list[str]:
-    """The layers a health figure draws: every layer the run measured, in its order, but
-    the mlpconvs' 1×1 perceptrons (they follow their conv)."""
-    measured = dict.fromkeys(k[6:] for r in rows for k in r if k.startswith("alive."))
-    return [layer for layer in measured if not re.search(r"_p\d+$", layer)]
+    """The layers a health figure draws: every layer the run measured, in its order (an
+    mlpconv's 1×1 perceptrons too: in multi-DDPG the last one is what dies)."""
+    return list(dict.fromkeys(k[6:] for r in rows for k in r if k.startswith("alive.")))
 
 
 def blindness_key(rows: list[dict[str, Any]]) -> str:

@@ -264,8 +264,8 @@ def test_the_health_figure_draws_the_layers_and_critic_each_algorithm_measures(t
     ]
     multi = [{"updates": 0, "alive.conv1": 1.0, "alive.conv1_p1": 1.0, "alive.conv2": 0.9,
               "alive.critic_fc1": 0.8, "critic_q.q_spread": 0.3}]  # fmt: skip
-    assert health_layers(hddpg) == ["conv1", "meta_fc1"]
-    assert health_layers(multi) == ["conv1", "conv2", "critic_fc1"]
+    assert health_layers(hddpg) == ["conv1", "mlpconv_p1", "meta_fc1"]
+    assert health_layers(multi) == ["conv1", "conv1_p1", "conv2", "critic_fc1"]
     assert blindness_key(hddpg) == "meta_q.advantage_spread"
     assert blindness_key(multi) == "critic_q.q_spread"
     assert plot_health({"m": multi}, tmp_path / "h.png").stat().st_size > 1000
