@@ -145,3 +145,20 @@ def test_hddpg_departs_from_table_5_1_only_where_the_camera_ab_showed_it_must():
     )
     assert (literal.meta_lr, literal.meta_l2, literal.basic_l2) == (0.0025, 0.01, 0.01)
     assert literal.noise_units == "thesis"
+
+
+@pytest.mark.parametrize(
+    "name", ["basic3", "basic3_short", "basic6", "basic6_incompetent", "basic12"]
+)
+def test_multi_ddpg_with_the_camera_runs_h_ddpgs_conv_fixes(name):
+    """Table 4-1 as given kills the last mlpconv perceptron (docs/REPRODUCTION.md); the
+    code defaults stay Table 4-1, the camera configs depart, one config runs it as given."""
+    from services.config import load_experiment
+
+    c = load_experiment(f"configs/multi_ddpg_{name}.toml", resolve_env=False).agent.config
+    assert (c.l2_style, c.pixel_offset) == ("decoupled", 0.5)
+    literal = load_experiment(
+        "configs/multi_ddpg_basic3_table41.toml", resolve_env=False
+    ).agent.config
+    assert (literal.l2_style, literal.pixel_offset) == ("gradient", 0.0)
+    assert literal.critic_l2 == c.critic_l2 == 0.01
