@@ -10,6 +10,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from agents.common import health
 from agents.common.batch import Batch, BatchError, TensorBatch
 from agents.common.learning import Exploration, LearnerBase, metrics, named
 from agents.common.optim import Owner
@@ -80,6 +81,20 @@ class DQNLearner(LearnerBase[DQNConfig, DQNNetworks]):
         if self.update_count % self.config.target_update_period == 0:
             hard_update(list(self.targets.parameters()), list(self.networks.parameters()))
         return metrics(loss=loss, q_mean=q.mean())
+
+    @torch.no_grad()
+    def health(self, probe: Batch) -> dict[str, float]:
+        """What the Q-network does on ``probe`` (fixed replay states): every conv and FC
+        layer's alive/active fractions, the Q spread, advantage spread and greedy choices
+        over the fixed skills, and the norms of the latest measured update
+        (``agents/common/health.py``)."""
+        tb = self._tensors(probe, None, self.config.action_dim)
+        a = self.networks.acting
+        modules = health.conv_relus(a.trunk.convs)
+        modules.update({f"q_fc{i + 1}": layer for i, layer in enumerate(a.q.layers[:-1])})
+        with health.ReluProbe(modules) as relus:
+            q = a(tb.image, tb.sensors)
+        return health.flat_health(relus.layers, {"q": health.q_health(q)}, self._measured_norms())
 
     def exploration(self, env_steps: int) -> Exploration:
         c = self.config

@@ -137,3 +137,21 @@ def test_ddpg_health_shows_an_actor_pinned_at_the_bound(make_batch, sharing):
     with torch.no_grad():
         learner.networks.acting.actor.layers[-1].bias.fill_(10.0)  # tanh(10) = 1 − 4e-9
     assert learner.health(probe)["actor.saturated"] == 1.0
+
+
+def test_dqn_health_reports_its_layers_and_its_choice_between_the_fixed_skills(make_batch):
+    from agents.dqn.config import DQNConfig
+    from agents.dqn.learning import DQNLearner
+
+    learner = DQNLearner(DQNConfig(), SPEC, device="cpu")
+    probe = make_batch(SPEC, 4, 64, np.random.default_rng(0))
+    values = learner.health(probe)
+    names = {k[6:] for k in values if k.startswith("alive.")}
+    assert {"conv1", "conv2", "conv3", "q_fc1"} <= names
+    assert sum(values[f"q.choice_{g}"] for g in range(4)) == pytest.approx(1.0)
+    assert "q.advantage_spread" in values
+    with torch.no_grad():
+        learner.networks.acting.q.layers[0].bias.fill_(-1e3)
+    values = learner.health(probe)
+    assert "q_fc1 dead (0% of units alive)" in health.warnings(values)
+    assert any(w.startswith("q blind") for w in health.warnings(values))
