@@ -29,19 +29,21 @@ def warnings(health: Mapping[str, float]) -> list[str]:
 
 
 def summary(values: Mapping[str, float], prefix: str = "") -> str | None:
-    """One compact line: alive fraction per layer, the meta Q's spread and greedy choices
-    (else the critic's Q spread), the actors' outputs at the bound (``prefix``: how the
-    keys start, e.g. ``"health."`` in metrics gauges); None if empty."""
+    """One compact line: alive fraction per layer, the spread and greedy choices of the Q
+    that chooses (h-DDPG's meta critic, DQN's; else the critic's Q spread), the actors'
+    outputs at the bound (``prefix``: how the keys start, e.g. ``"health."`` in metrics
+    gauges); None if empty."""
     alive = {k[len(prefix) + 6 :]: v for k, v in values.items() if k.startswith(f"{prefix}alive.")}
     if not alive:
         return None
     parts = [" ".join(f"{name} {v:.0%}" for name, v in alive.items())]
-    meta = f"{prefix}meta_q."
-    spread = values.get(f"{meta}advantage_spread")
-    if spread is not None:
-        choices = [v for k, v in values.items() if k.startswith(f"{meta}choice_")]
+    chooser = next((c for c in ("meta_q", "q") if f"{prefix}{c}.advantage_spread" in values), None)
+    if chooser is not None:  # h-DDPG's meta critic, DQN's Q over the fixed skills
+        q = f"{prefix}{chooser}."
+        choices = [v for k, v in values.items() if k.startswith(f"{q}choice_")]
         parts.append(
-            f"meta_q spread {values.get(f'{meta}q_spread', 0.0):.3g} adv {spread:.3g} "
+            f"{chooser} spread {values.get(f'{q}q_spread', 0.0):.3g} "
+            f"adv {values[f'{q}advantage_spread']:.3g} "
             f"choices {'/'.join(f'{c:.0%}' for c in choices)}"
         )
     elif (critic := values.get(f"{prefix}critic_q.q_spread")) is not None:

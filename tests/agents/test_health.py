@@ -150,6 +150,7 @@ def test_dqn_health_reports_its_layers_and_its_choice_between_the_fixed_skills(m
     assert {"conv1", "conv2", "conv3", "q_fc1"} <= names
     assert sum(values[f"q.choice_{g}"] for g in range(4)) == pytest.approx(1.0)
     assert "q.advantage_spread" in values
+    assert " | q spread " in (health.summary(values) or "")
     with torch.no_grad():
         learner.networks.acting.q.layers[0].bias.fill_(-1e3)
     values = learner.health(probe)
