@@ -41,8 +41,10 @@ class HDDPGConfig(ContinuousActionConfig):
       episodes and left ε at ~0.55 when the run ended.
 
     ``meta_explore_hold`` (default 1 = Algorithm 5.1, a fresh ε draw every step) keeps an
-    exploratory actor choice for that many steps; an option under A/B on scenario 3
-    (docs/REPRODUCTION.md), not a departure.
+    exploratory actor choice for that many steps. Scenario 3's config departs with 10:
+    per-step choices almost never escape through the doorway, and with them the meta
+    critic saw no success after episode 310; held 10 steps, 70 % at episode 900, same
+    seed (docs/REPRODUCTION.md). Scenarios 1 and 2 keep 1 (not A/B-tested with 10).
     - ``noise_units = "normalized"`` (the thesis gives σ without units; the project first
       read it in thesis units): σ_init 0.12 of the tanh's [−1, 1] range, ≈ 1.1 thesis
       units of stationary spread instead of ≈ 0.2. With the §5.8 skill bands an actor

@@ -162,3 +162,18 @@ def test_multi_ddpg_with_the_camera_runs_h_ddpgs_conv_fixes(name):
     ).agent.config
     assert (literal.l2_style, literal.pixel_offset) == ("gradient", 0.0)
     assert literal.critic_l2 == c.critic_l2 == 0.01
+
+
+def test_only_scenario_3_holds_the_meta_critics_exploratory_choice():
+    """Algorithm 5.1 draws ε at every step (meta_explore_hold 1); scenario 3 departs
+    (docs/REPRODUCTION.md, the A/B of its h-DDPG section)."""
+    from services.config import load_experiment
+
+    def hold(name: str) -> int:
+        exp = load_experiment(f"configs/{name}.toml", resolve_env=False)
+        return int(exp.agent.config.meta_explore_hold)
+
+    assert HDDPGConfig().meta_explore_hold == 1
+    assert hold("hddpg_doorway_escape") == 10
+    assert hold("hddpg_approach_object") == hold("hddpg_approach_target") == 1
+    assert hold("hddpg_approach_object_table51") == 1
