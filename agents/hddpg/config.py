@@ -39,12 +39,6 @@ class HDDPGConfig(ContinuousActionConfig):
     - ``epsilon_anneal_steps = 20 000`` (our schedule; the thesis gives only 1 → 0.1):
       40 % of a 5 000-episode run's ~50 000 steps, where 100 000 assumed 50-step
       episodes and left ε at ~0.55 when the run ended.
-
-    ``meta_explore_hold`` (default 1 = Algorithm 5.1, a fresh ε draw every step) keeps an
-    exploratory actor choice for that many steps. Scenario 3's config departs with 10:
-    per-step choices almost never escape through the doorway, and with them the meta
-    critic saw no success after episode 310; held 10 steps, 70 % at episode 900, same
-    seed (docs/REPRODUCTION.md). Scenarios 1 and 2 keep 1 (not A/B-tested with 10).
     - ``noise_units = "normalized"`` (the thesis gives σ without units; the project first
       read it in thesis units): σ_init 0.12 of the tanh's [−1, 1] range, ≈ 1.1 thesis
       units of stationary spread instead of ≈ 0.2. With the §5.8 skill bands an actor
@@ -52,6 +46,12 @@ class HDDPGConfig(ContinuousActionConfig):
       units one actor of four was lost on seeds 0 and 1 through ``hddpg up`` (seed 1
       then stayed at 22 % held out), in normalised units all four were found by episode
       200–300 on every seed tried.
+
+    ``meta_explore_hold`` (default 1 = Algorithm 5.1, a fresh ε draw every step) keeps an
+    exploratory actor choice for that many steps. Scenario 3's config departs with 10:
+    per-step choices almost never escape through the doorway, and with them the meta
+    critic saw no success after episode 310; held 10 steps, 70 % at episode 900, same
+    seed (docs/REPRODUCTION.md). Scenarios 1 and 2 keep 1 (not A/B-tested with 10).
     """
 
     n_actors: int = 4
@@ -95,13 +95,13 @@ class HDDPGConfig(ContinuousActionConfig):
         super().__post_init__()
         checks.positive(self, "n_actors", "meta_lr", "basic_lr", "actor_lr", "actor_lr_min")
         checks.positive(self, "tau", "max_episodes", "max_episode_steps", "basic_mlpconv_kernel")
+        checks.non_negative(self, "meta_l2", "basic_l2", "actor_l2", "mlpconv_perceptrons")
         checks.require(
             isinstance(self.meta_explore_hold, int) and self.meta_explore_hold >= 1,
             "HDDPGConfig.meta_explore_hold",
             "an integer >= 1",
             self.meta_explore_hold,
         )
-        checks.non_negative(self, "meta_l2", "basic_l2", "actor_l2", "mlpconv_perceptrons")
         checks.require(
             self.meta_loss in ("mse", "huber"),
             "HDDPGConfig.meta_loss",
