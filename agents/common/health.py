@@ -146,6 +146,11 @@ def saturation(actions: torch.Tensor) -> float:
     return float((actions.detach().abs() > SATURATED_ABOVE).float().mean())
 
 
+def actors_saturation(actions: torch.Tensor) -> dict[str, float]:
+    """``actor_<g>.saturated`` for each actor of stacked actions (G, B, A)."""
+    return {f"actor_{g}.saturated": saturation(a) for g, a in enumerate(actions)}
+
+
 def flat_health(
     layers: Mapping[str, LayerActivity],
     q: Mapping[str, QHealth],

@@ -4,7 +4,7 @@ learner's ``health.*`` metrics gauges."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 
 DEAD_BELOW = 0.05
 """A layer with fewer than this fraction of its units alive is reported dead."""
@@ -12,19 +12,31 @@ BLIND_BELOW = 1e-3
 """A critic whose advantage spread across probe states is below this is reported blind."""
 
 
+def blindness_figures(keys: Iterable[str]) -> list[str]:
+    """Per critic, in the keys' order, the figure that says it is blind when below
+    ``BLIND_BELOW``: its advantage spread where it chooses between columns (h-DDPG's meta
+    critic, DQN's Q), else its Q spread (per-task heads: multi-DDPG's and DDPG's critic)."""
+    keys = list(dict.fromkeys(keys))
+    present = set(keys)
+    out = []
+    for key in keys:
+        critic, _, figure = key.rpartition(".")
+        choosing = f"{critic}.advantage_spread" in present
+        if figure == ("advantage_spread" if choosing else "q_spread"):
+            out.append(key)
+    return out
+
+
 def warnings(health: Mapping[str, float]) -> list[str]:
-    """Readable warnings from a flat health dict: dead layers, blind critics — by their
-    advantage spread where the critic chooses between columns, else by their Q spread."""
+    """Readable warnings from a flat health dict: dead layers, blind critics (by
+    ``blindness_figures``)."""
+    blind = set(blindness_figures(health))
     out = []
     for key, value in health.items():
         if key.startswith("alive.") and value < DEAD_BELOW:
             out.append(f"{key[6:]} dead ({value:.0%} of units alive)")
-            continue
-        critic, _, figure = key.rpartition(".")
-        choosing = f"{critic}.advantage_spread" in health
-        blind_figure = "advantage_spread" if choosing else "q_spread"
-        if figure == blind_figure and value < BLIND_BELOW:
-            out.append(f"{critic} blind (Q varies {value:.1e} across states)")
+        elif key in blind and value < BLIND_BELOW:
+            out.append(f"{key.rpartition('.')[0]} blind (Q varies {value:.1e} across states)")
     return out
 
 

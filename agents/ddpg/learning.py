@@ -137,8 +137,7 @@ class DDPGLearner(LearnerBase[DDPGConfig, DDPGNetworks]):
         measured update (``agents/common/health.py``)."""
         tb = self._tensors(probe, None, self.config.action_dim)
         net = self.networks
-        own = net.critic_trunk is not None
-        modules = health.conv_relus(net.acting.trunk.convs, "actor_" if own else "")
+        modules = health.conv_relus(net.acting.trunk.convs, "" if net.shared else "actor_")
         if net.critic_trunk is not None:
             modules.update(health.conv_relus(net.critic_trunk.convs, "critic_"))
         for i, layer in enumerate(net.acting.actor.layers[:-1]):

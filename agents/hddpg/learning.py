@@ -195,7 +195,7 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
             q_basic = health.critic_q(probe_relus, "basic", critic, features, action)
         q = {"meta_q": health.q_health(q_meta), "basic_q": health.q_health(q_basic)}
         actions = a.all_actions(features)
-        saturated = {f"actor_{g}.saturated": health.saturation(x) for g, x in enumerate(actions)}
+        saturated = health.actors_saturation(actions)
         return health.flat_health(probe_relus.layers, q, self._measured_norms(), saturated)
 
     def exploration(self, env_steps: int) -> Exploration:

@@ -136,7 +136,7 @@ class MultiDDPGLearner(LearnerBase[MultiDDPGConfig, MultiDDPGNetworks]):
             action = tb.action / self.config.action_max
             q = health.critic_q(relus, "critic", net.critic, features, action)
         actions = net.acting.all_actions(features)
-        saturated = {f"actor_{g}.saturated": health.saturation(a) for g, a in enumerate(actions)}
+        saturated = health.actors_saturation(actions)
         critic_q = {"critic_q": health.q_health(q, alternatives=False)}
         return health.flat_health(relus.layers, critic_q, self._measured_norms(), saturated)
 

@@ -17,6 +17,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+from agents.common.health_report import blindness_figures
+
 
 def read_eval_log(path: Path) -> list[dict[str, Any]]:
     """The results in ``eval.jsonl`` (lines that do not parse are skipped)."""
@@ -121,12 +123,12 @@ def health_layers(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def blindness_key(rows: list[dict[str, Any]]) -> str:
-    """What tells a blind critic: the meta critic's advantage spread where there is one,
-    else the first critic's Q spread across states."""
-    keys = dict.fromkeys(k for r in rows for k in r)
-    if "meta_q.advantage_spread" in keys:
-        return "meta_q.advantage_spread"
-    return next((k for k in keys if k.endswith(".q_spread")), "meta_q.advantage_spread")
+    """The figure that tells a blind critic (``health_report.blindness_figures``):
+    h-DDPG's meta critic's where there is one, else the first critic's (DQN's Q, the
+    actor-critics' critic)."""
+    figures = blindness_figures(k for r in rows for k in r)
+    meta = "meta_q.advantage_spread"
+    return meta if meta in figures or not figures else figures[0]
 
 
 def plot_health(runs: dict[str, list[dict[str, Any]]], out: Path, title: str = "") -> Path | None:

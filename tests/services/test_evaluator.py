@@ -268,4 +268,6 @@ def test_the_health_figure_draws_the_layers_and_critic_each_algorithm_measures(t
     assert health_layers(multi) == ["conv1", "conv1_p1", "conv2", "critic_fc1"]
     assert blindness_key(hddpg) == "meta_q.advantage_spread"
     assert blindness_key(multi) == "critic_q.q_spread"
+    dqn = [{"updates": 0, "alive.q_fc1": 0.7, "q.q_spread": 0.1, "q.advantage_spread": 0.02}]
+    assert blindness_key(dqn) == "q.advantage_spread"  # what health.warnings reads
     assert plot_health({"m": multi}, tmp_path / "h.png").stat().st_size > 1000
