@@ -20,6 +20,12 @@ class MultiDDPGConfig(ContinuousActionConfig):
 
     ``target_actor``: ``"iterative"`` is §4.2's one target actor g* chosen in turn for all
     heads; ``"own"`` (an ablation, not the thesis) bootstraps head g with actor g.
+
+    ``conv_lr`` (default None: the critic's lr, as Table 4-1 has it) gives the shared conv
+    stack its own Adam learning rate inside the critic's optimiser. Adam moves each weight
+    by about one learning rate per step whatever its gradient, and with the camera the
+    conv's last layer died at the critic's 0.001 even with decoupled L2 and centred pixels
+    (docs/REPRODUCTION.md); a slower conv is the A/B this setting exists for.
     """
 
     n_actors: int = 3
@@ -32,6 +38,7 @@ class MultiDDPGConfig(ContinuousActionConfig):
     critic_action_layer: int = 1
     critic_lr: float = 1e-3
     actor_lr: float = 1e-4
+    conv_lr: float | None = None
     critic_l2: float = 0.01
     actor_l2: float = 0.0
     gamma: float = 0.9
@@ -49,6 +56,8 @@ class MultiDDPGConfig(ContinuousActionConfig):
         checks.positive(self, "n_actors", "critic_lr", "actor_lr", "tau", "actor_lr_min")
         checks.positive(self, "max_episodes", "max_episode_steps")
         checks.non_negative(self, "critic_l2", "actor_l2", "ou_sigma", "mlpconv_perceptrons")
+        if self.conv_lr is not None:
+            checks.positive(self, "conv_lr")
         checks.unit_interval(self, "gamma", "tau")
         checks.layer_sizes(self, "critic_hidden", "actor_hidden", "conv_channels")
         checks.action_layer(self, "critic_action_layer", "critic_hidden")

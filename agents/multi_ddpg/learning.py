@@ -36,13 +36,22 @@ def parameter_owners(net: MultiDDPGNetworks, config: MultiDDPGConfig) -> dict[st
 
     The conv part is shared by the critic and all actors and updated by the critic only
     ("only the leading network updates the shared part", §3.6.1, kept in §4.1); the
-    actors update only their own fully connected layers.
+    actors update only their own fully connected layers. ``conv_lr`` sets the conv
+    stack's own learning rate within the critic's optimiser.
     """
-    critic = named(net.critic, "critic") + named(net.acting.trunk, "acting.trunk")
+    trunk = named(net.acting.trunk, "acting.trunk")
+    critic = named(net.critic, "critic") + trunk
+    convs = [n for n, _ in trunk if n.startswith("acting.trunk.convs.")]
+    conv_lr = {n: config.conv_lr for n in convs} if config.conv_lr is not None else None
     actors = named(net.acting.actors, "acting.actors")
     return {
         "critic": Owner(
-            "critic", critic, config.critic_lr, l2=config.critic_l2, l2_style=config.l2_style
+            "critic",
+            critic,
+            config.critic_lr,
+            l2=config.critic_l2,
+            l2_style=config.l2_style,
+            lrs=conv_lr,
         ),
         "actors": Owner(
             "actors",

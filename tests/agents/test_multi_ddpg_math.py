@@ -160,3 +160,15 @@ def test_the_conv_part_is_shared_and_updated_by_the_critic_only():
             assert owners == ["critic"], name
     kinds = [type(m).__name__ for m in learner.networks.acting.trunk.convs.layers]
     assert kinds == ["MlpConv", "Conv2d", "MlpConv"]
+
+
+def test_conv_lr_gives_the_conv_stack_and_only_it_its_own_learning_rate():
+    default = MultiDDPGLearner(MultiDDPGConfig(), IMAGE, device="cpu").owners["critic"]
+    assert set(default.lrs) == {1e-3}  # Table 4-1: one critic lr for the whole critic
+    owner = MultiDDPGLearner(MultiDDPGConfig(conv_lr=1e-4), IMAGE, device="cpu").owners["critic"]
+    rates = dict(zip(owner.names, owner.lrs, strict=True))
+    convs = {n for n in rates if n.startswith("acting.trunk.convs.")}
+    assert convs and all(rates[n] == 1e-4 for n in convs)
+    assert all(r == 1e-3 for n, r in rates.items() if n not in convs)
+    groups = {g["lr"]: len(g["params"]) for g in owner.optimizer.param_groups}
+    assert groups == {1e-3: len(rates) - len(convs), 1e-4: len(convs)}
