@@ -19,7 +19,10 @@ are published too, but are not cells), then writes:
   for every algorithm and seed (the comparison), the share of training episodes ending
   in success by eighths of each run (``training.json``; 10-episode tests are ±15 %,
   an eighth of a run is hundreds of episodes), and h-DDPG's actors' skill curves
-  (Fig 5.3) and compound success bars with the reward line and std band (Fig 5.5).
+  (Fig 5.3) and compound success bars with the reward line and std band (Fig 5.5);
+- ``<out>/img/report_incompetent.png`` when ``cells.toml`` names an ``[incompetent]``
+  run and the same seed without the incompetent actor (§5.7): both runs' skills
+  (Fig 5.6) and their compound success side by side (Fig 5.7), and a table line each.
 
 Nothing here trains or tests: every number comes from the files, so the table and the
 figures can be checked against them and rebuilt by anyone from a clone.
@@ -49,6 +52,7 @@ SCENARIOS = ("ApproachObject", "ApproachTarget", "DoorwayEscape")
 ALGORITHMS = ("dqn", "ddpg", "hddpg")
 LABELS = {"dqn": "DQN (4 fixed skills)", "ddpg": "DDPG (compound reward)", "hddpg": "h-DDPG"}
 FIRST_SUCCESS = 0.8
+INCOMPETENT = "incompetent"  # cells.toml's table naming the §5.7 run and its comparison
 THESIS_EPISODES = 10  # each Table 5-2 figure is one 10-episode test
 
 # Thesis Table 5-2 (§5.8): best performance over 10 test episodes, random start poses.
@@ -158,6 +162,12 @@ def _reached_cell(s: RunSummary) -> str:
     return f"{reached}; {'' if exact else '≥ '}{seconds / 60:.0f} min"
 
 
+def _training_curve(s: RunSummary) -> tuple[list[float], list[float]]:
+    """Training success by eighths of the run, each eighth at its middle episode."""
+    parts = _training_parts(s)
+    return [sum(p["global_episodes"]) / 2 for p in parts], [p["success"] for p in parts]
+
+
 def _training_cell(s: RunSummary) -> str:
     """Training success (and crashes) in the run's first and last eighth: still learning?"""
     parts = _training_parts(s)
@@ -176,6 +186,7 @@ def read_cells(path: Path) -> dict[tuple[str, str], list[str]]:
     if not path.is_file():
         raise ConfigError(f"report: no cell list {path}")
     raw = tomllib.loads(path.read_text())
+    raw.pop(INCOMPETENT, None)
     cells: dict[tuple[str, str], list[str]] = {}
     for algorithm, scenarios in raw.items():
         if algorithm not in ALGORITHMS or not isinstance(scenarios, dict):
@@ -187,6 +198,18 @@ def read_cells(path: Path) -> dict[tuple[str, str], list[str]]:
                 raise ConfigError(f"{path}: {algorithm}.{scenario} must be a list of run ids")
             cells[(algorithm, scenario)] = runs
     return cells
+
+
+def read_incompetent(path: Path) -> tuple[str, str] | None:
+    """``cells.toml``'s ``[incompetent] run = "…", against = "…"``: the §5.7 run and the
+    run it is compared with (same seed, no incompetent actor); None when absent."""
+    table = tomllib.loads(path.read_text()).get(INCOMPETENT)
+    if table is None:
+        return None
+    pair = (table.get("run"), table.get("against")) if isinstance(table, dict) else None
+    if pair is None or not all(isinstance(r, str) for r in pair) or len(table) != 2:
+        raise ConfigError(f'{path}: [{INCOMPETENT}] must be run = "<run>", against = "<run>"')
+    return pair[0], pair[1]
 
 
 def verdict(ours: tuple[float, float], thesis_success: float) -> str:
@@ -289,11 +312,8 @@ def plot_scenario(scenario: str, runs: list[RunSummary], out: Path) -> Path | No
         x = [r["global_episode"] for r in s.compound]
         compare.plot(x, [r["success_rate"] for r in s.compound], marker="o", ms=3, lw=1.2,
                      alpha=0.85, **style)  # fmt: skip
-        parts = _training_parts(s)
-        if parts:  # each eighth at its middle episode
-            middles = [sum(p["global_episodes"]) / 2 for p in parts]
-            successes = [p["success"] for p in parts]
-            training.plot(middles, successes, marker="s", ms=4, lw=1.5, **style)
+        if _training_parts(s):
+            training.plot(*_training_curve(s), marker="s", ms=4, lw=1.5, **style)
     labels = {compare: "compound success (10-episode tests)",
               training: "training episodes ending in success\n(by eighths of the run)"}  # fmt: skip
     for ax, what in labels.items():
@@ -313,6 +333,54 @@ def plot_scenario(scenario: str, runs: list[RunSummary], out: Path) -> Path | No
             draw_compound(compound, s.compound)
         compound.set_title(f"{s.run}: compound (Fig 5.5)", fontsize=9)
         compound.set_xlabel("global training episode")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return out
+
+
+def incompetent_markdown(runs: tuple[RunSummary, RunSummary]) -> str:
+    """One line per run of the §5.7 comparison: best test, first ≥ 80 %, held out."""
+    lines = [
+        "\n§5.7, the incompetent actor (Fig 5.6/5.7), against the same seed without it:\n",
+        "| run (seed) | actors | episodes reached; wall-clock | best 10-ep test | "
+        "first test ≥ 80 % | held-out, best policy | training success |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for s in runs:
+        actors = len(s.basic[-1]["actor_reward_per_action"]) if s.basic else "?"
+        first = "never" if s.first_80 is None else f"ep. {s.first_80}"
+        lines.append(
+            f"| {s.run} ({s.seed}) | {actors} | {_reached_cell(s)} | {_best_cell(s)} | {first} "
+            f"| {_heldout_cell(s)} | {_training_cell(s)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot_incompetent(runs: tuple[RunSummary, RunSummary], out: Path) -> Path:
+    """§5.7: each run's skills (Fig 5.6: the competent ones unaffected) and both runs'
+    compound success, tests and training eighths (Fig 5.7: the meta critic unaffected)."""
+    fig, axes = plt.subplots(3, 1, figsize=(9.0, 11.0))
+    for ax, s in zip(axes[:2], runs, strict=True):
+        if s.basic:
+            draw_skills(ax, s.basic, legend_columns=3)
+            ax.set_ylim(-0.03, 1.05)
+        ax.set_title(f"{s.run}: skills, reward per action (Fig 5.6)", fontsize=9)
+    compare = axes[2]
+    for s, colour in zip(runs, ("tab:purple", "tab:green"), strict=True):
+        x = [r["global_episode"] for r in s.compound]
+        compare.plot(x, [r["success_rate"] for r in s.compound], color=colour, marker="o",
+                     ms=3, lw=1.0, alpha=0.7, label=f"{s.run}: 10-episode tests")  # fmt: skip
+        if _training_parts(s):
+            compare.plot(*_training_curve(s), color=colour, marker="s", lw=2.0,
+                         linestyle="--", label=f"{s.run}: training, by eighths")  # fmt: skip
+    compare.set_ylim(-0.03, 1.03)
+    compare.set_ylabel("compound success")
+    compare.set_xlabel("global training episode")
+    compare.set_title("compound task with and without the incompetent actor (Fig 5.7)", fontsize=9)
+    compare.grid(alpha=0.3)
+    compare.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=90)
@@ -341,13 +409,20 @@ def build(results: Path, cells_path: Path, out: Path) -> list[Path]:
         for s in runs
         if (results / s.run / "heldout-best.png").is_file()
     ]
+    pair = read_incompetent(cells_path)
+    incompetent = (
+        None if pair is None else (summarise(results / pair[0]), summarise(results / pair[1]))
+    )
     table.write_text(
         "<!-- written by `hddpg report` from docs/results; do not edit by hand -->\n\n"
         + table_markdown(summaries)
+        + (incompetent_markdown(incompetent) if incompetent else "")
         + ("\nTrajectories of each run's best policy (held-out starts):\n\n" if pictures else "")
         + "".join(line + "\n" for line in pictures)
     )
     written.append(table)
+    if incompetent is not None:
+        written.append(plot_incompetent(incompetent, out / "img" / "report_incompetent.png"))
     for scenario in SCENARIOS:
         runs = [s for a in ALGORITHMS for s in summaries.get((a, scenario), [])]
         png = plot_scenario(scenario, runs, out / "img" / f"report_{scenario}.png")

@@ -79,6 +79,25 @@ def test_episodes_reached_and_compute_come_from_run_json(results: Path, tmp_path
     assert "Compute: 1 runs, 1.0 h of wall-clock in all" in table
 
 
+def test_the_incompetent_actor_comparison_is_drawn_and_tabled(
+    results: Path, tmp_path: Path
+) -> None:
+    shutil.copytree(REPO / "docs" / "results" / "hddpg-incompetent-seed0", results / "inc")
+    with (results / "cells.toml").open("a") as f:
+        f.write('[incompetent]\nrun = "inc"\nagainst = "r0"\n')
+    out = tmp_path / "out"
+    assert run_entry(report.main, [str(results), "--out", str(out)]) == 0
+    table = (out / "TABLE_5_2.md").read_text()
+    section = table.split("§5.7, the incompetent actor")[1]
+    held = json.loads((results / "inc" / "heldout-best.json").read_text())
+    row = next(line for line in section.splitlines() if line.startswith("| inc ("))
+    assert f"**{100 * held['success_rate']:.0f} %**" in row
+    assert "| 5 |" in row  # four skills and the incompetent actor
+    assert "| r0 (0) | 4 |" in section
+    assert table.count("| inc (") == 1  # the comparison is not a Table 5-2 cell
+    assert (out / "img" / "report_incompetent.png").stat().st_size > 10_000
+
+
 def test_verdict_uses_both_intervals() -> None:
     # the thesis's 10/10 carries a Wilson interval of 72-100 %
     assert report.verdict((0.93, 0.99), 1.0) == "within"
@@ -100,6 +119,7 @@ def test_a_cell_listing_the_wrong_run_is_refused(results: Path, tmp_path: Path) 
         ('[hddpg]\nMaze = ["r0"]\n', "hddpg.Maze is not a Table 5-2 scenario"),
         ('[hddpg]\nApproachObject = "r0"\n', "must be a list of run ids"),
         ('[hddpg]\nApproachObject = ["missing"]\n', "missing/config.toml does not exist"),
+        ('[incompetent]\nrun = "r0"\n', r'\[incompetent\] must be run = "<run>", against'),
     ],
 )
 def test_bad_cell_lists_fail_with_one_line(
