@@ -44,6 +44,7 @@ def test_multi_ddpg_defaults_are_table_4_1():
     assert (c.ou_sigma, c.max_episodes, c.max_episode_steps, c.tau) == (0.12, 5000, 100, 0.001)
     assert (c.critic_hidden, c.actor_hidden) == ((400, 300), (300, 200))
     assert (c.l2_style, c.pixel_offset) == ("gradient", 0.0)  # thesis-literal until an A/B
+    assert c.conv_lr is None  # the conv learns at the critic's lr
 
 
 def test_hddpg_defaults_are_table_5_1():
@@ -151,17 +152,19 @@ def test_hddpg_departs_from_table_5_1_only_where_the_camera_ab_showed_it_must():
     "name", ["basic3", "basic3_short", "basic6", "basic6_incompetent", "basic12"]
 )
 def test_multi_ddpg_with_the_camera_runs_h_ddpgs_conv_fixes(name):
-    """Table 4-1 as given kills the last mlpconv perceptron (docs/REPRODUCTION.md); the
-    code defaults stay Table 4-1, the camera configs depart, one config runs it as given."""
+    """Table 4-1 as given kills the last mlpconv perceptron, the two fixes alone conv2
+    (docs/REPRODUCTION.md); the code defaults stay Table 4-1, the camera configs depart
+    (decoupled L2, centred pixels, a slower conv), one config runs it as given."""
     from services.config import load_experiment
 
     c = load_experiment(f"configs/multi_ddpg_{name}.toml", resolve_env=False).agent.config
-    assert (c.l2_style, c.pixel_offset) == ("decoupled", 0.5)
+    assert (c.l2_style, c.pixel_offset, c.conv_lr) == ("decoupled", 0.5, 1e-4)
     literal = load_experiment(
         "configs/multi_ddpg_basic3_table41.toml", resolve_env=False
     ).agent.config
-    assert (literal.l2_style, literal.pixel_offset) == ("gradient", 0.0)
+    assert (literal.l2_style, literal.pixel_offset, literal.conv_lr) == ("gradient", 0.0, None)
     assert literal.critic_l2 == c.critic_l2 == 0.01
+    assert literal.critic_lr == c.critic_lr == 1e-3
 
 
 def test_only_scenario_3_holds_the_meta_critics_exploratory_choice():
