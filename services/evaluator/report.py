@@ -168,6 +168,10 @@ def _training_curve(s: RunSummary) -> tuple[list[float], list[float]]:
     return [sum(p["global_episodes"]) / 2 for p in parts], [p["success"] for p in parts]
 
 
+def _first_cell(s: RunSummary) -> str:
+    return "never" if s.first_80 is None else f"ep. {s.first_80}"
+
+
 def _training_cell(s: RunSummary) -> str:
     """Training success (and crashes) in the run's first and last eighth: still learning?"""
     parts = _training_parts(s)
@@ -181,13 +185,18 @@ def _training_cell(s: RunSummary) -> str:
     )
 
 
-def read_cells(path: Path) -> dict[tuple[str, str], list[str]]:
-    """``cells.toml``: ``[<algorithm>] <Scenario> = ["run", ...]`` — each cell's seeds."""
+Cells = dict[tuple[str, str], list[str]]
+
+
+def read_cells(path: Path) -> tuple[Cells, tuple[str, str] | None]:
+    """``cells.toml``: ``[<algorithm>] <Scenario> = ["run", ...]`` — each cell's seeds —
+    and ``[incompetent] run = "…", against = "…"``: the §5.7 run and the run it is compared
+    with (same seed, no incompetent actor), None when absent."""
     if not path.is_file():
         raise ConfigError(f"report: no cell list {path}")
     raw = tomllib.loads(path.read_text())
-    raw.pop(INCOMPETENT, None)
-    cells: dict[tuple[str, str], list[str]] = {}
+    incompetent = _incompetent_pair(raw.pop(INCOMPETENT, None), path)
+    cells: Cells = {}
     for algorithm, scenarios in raw.items():
         if algorithm not in ALGORITHMS or not isinstance(scenarios, dict):
             raise ConfigError(f"{path}: [{algorithm}] is not one of {', '.join(ALGORITHMS)}")
@@ -197,13 +206,11 @@ def read_cells(path: Path) -> dict[tuple[str, str], list[str]]:
             if not isinstance(runs, list) or not all(isinstance(r, str) for r in runs):
                 raise ConfigError(f"{path}: {algorithm}.{scenario} must be a list of run ids")
             cells[(algorithm, scenario)] = runs
-    return cells
+    return cells, incompetent
 
 
-def read_incompetent(path: Path) -> tuple[str, str] | None:
-    """``cells.toml``'s ``[incompetent] run = "…", against = "…"``: the §5.7 run and the
-    run it is compared with (same seed, no incompetent actor); None when absent."""
-    table = tomllib.loads(path.read_text()).get(INCOMPETENT)
+def _incompetent_pair(table: Any, path: Path) -> tuple[str, str] | None:
+    """The ``[incompetent]`` table's (run, against), checked; None when absent."""
     if table is None:
         return None
     pair = (table.get("run"), table.get("against")) if isinstance(table, dict) else None
@@ -275,11 +282,10 @@ def table_markdown(summaries: dict[tuple[str, str], list[RunSummary]]) -> str:
                 else:  # no held-out test: the best 10-episode test's own interval
                     k = round((s.best or {}).get("success_rate", 0.0) * THESIS_EPISODES)
                     ours = wilson_interval(k, THESIS_EPISODES)
-                first = "never" if s.first_80 is None else f"ep. {s.first_80}"
                 lines.append(
                     f"| {scenario} | {LABELS[algorithm]} | {thesis} | {s.run} ({s.seed}) | "
-                    f"{_reached_cell(s)} | {_best_cell(s)} | {first} | {_heldout_cell(s)} | "
-                    f"{_training_cell(s)} | {verdict(ours, success)} |"
+                    f"{_reached_cell(s)} | {_best_cell(s)} | {_first_cell(s)} | "
+                    f"{_heldout_cell(s)} | {_training_cell(s)} | {verdict(ours, success)} |"
                 )
     every = [s for runs in summaries.values() for s in runs]
     hours = sum(wall_clock_s(s)[0] for s in every) / 3600
@@ -312,8 +318,9 @@ def plot_scenario(scenario: str, runs: list[RunSummary], out: Path) -> Path | No
         x = [r["global_episode"] for r in s.compound]
         compare.plot(x, [r["success_rate"] for r in s.compound], marker="o", ms=3, lw=1.2,
                      alpha=0.85, **style)  # fmt: skip
-        if _training_parts(s):
-            training.plot(*_training_curve(s), marker="s", ms=4, lw=1.5, **style)
+        middles, successes = _training_curve(s)
+        if middles:
+            training.plot(middles, successes, marker="s", ms=4, lw=1.5, **style)
     labels = {compare: "compound success (10-episode tests)",
               training: "training episodes ending in success\n(by eighths of the run)"}  # fmt: skip
     for ax, what in labels.items():
@@ -350,9 +357,9 @@ def incompetent_markdown(runs: tuple[RunSummary, RunSummary]) -> str:
     ]
     for s in runs:
         actors = len(s.basic[-1]["actor_reward_per_action"]) if s.basic else "?"
-        first = "never" if s.first_80 is None else f"ep. {s.first_80}"
         lines.append(
-            f"| {s.run} ({s.seed}) | {actors} | {_reached_cell(s)} | {_best_cell(s)} | {first} "
+            f"| {s.run} ({s.seed}) | {actors} | {_reached_cell(s)} | {_best_cell(s)} "
+            f"| {_first_cell(s)} "
             f"| {_heldout_cell(s)} | {_training_cell(s)} |"
         )
     return "\n".join(lines) + "\n"
@@ -372,8 +379,9 @@ def plot_incompetent(runs: tuple[RunSummary, RunSummary], out: Path) -> Path:
         x = [r["global_episode"] for r in s.compound]
         compare.plot(x, [r["success_rate"] for r in s.compound], color=colour, marker="o",
                      ms=3, lw=1.0, alpha=0.7, label=f"{s.run}: 10-episode tests")  # fmt: skip
-        if _training_parts(s):
-            compare.plot(*_training_curve(s), color=colour, marker="s", lw=2.0,
+        middles, successes = _training_curve(s)
+        if middles:
+            compare.plot(middles, successes, color=colour, marker="s", lw=2.0,
                          linestyle="--", label=f"{s.run}: training, by eighths")  # fmt: skip
     compare.set_ylim(-0.03, 1.03)
     compare.set_ylabel("compound success")
@@ -390,7 +398,7 @@ def plot_incompetent(runs: tuple[RunSummary, RunSummary], out: Path) -> Path:
 
 def build(results: Path, cells_path: Path, out: Path) -> list[Path]:
     """Write the table and every scenario figure; the paths written."""
-    cells = read_cells(cells_path)
+    cells, pair = read_cells(cells_path)
     summaries: dict[tuple[str, str], list[RunSummary]] = {}
     for key, run_ids in cells.items():
         summaries[key] = [summarise(results / run) for run in run_ids]
@@ -409,7 +417,6 @@ def build(results: Path, cells_path: Path, out: Path) -> list[Path]:
         for s in runs
         if (results / s.run / "heldout-best.png").is_file()
     ]
-    pair = read_incompetent(cells_path)
     incompetent = (
         None if pair is None else (summarise(results / pair[0]), summarise(results / pair[1]))
     )
