@@ -24,8 +24,8 @@ class MultiDDPGConfig(ContinuousActionConfig):
     ``conv_lr`` (default None: the critic's lr, as Table 4-1 has it) gives the shared conv
     stack its own Adam learning rate inside the critic's optimiser. Adam moves each weight
     by about one learning rate per step whatever its gradient, and with the camera the
-    conv's last layer died at the critic's 0.001 even with decoupled L2 and centred pixels
-    (docs/REPRODUCTION.md); a slower conv is the A/B this setting exists for.
+    conv's conv2 died at the critic's 0.001 even with decoupled L2 and centred pixels; at
+    1e-4 it stayed alive, same seed (docs/REPRODUCTION.md). The camera configs set 1e-4.
     """
 
     n_actors: int = 3

@@ -39,10 +39,13 @@ def parameter_owners(net: MultiDDPGNetworks, config: MultiDDPGConfig) -> dict[st
     actors update only their own fully connected layers. ``conv_lr`` sets the conv
     stack's own learning rate within the critic's optimiser.
     """
-    trunk = named(net.acting.trunk, "acting.trunk")
-    critic = named(net.critic, "critic") + trunk
-    convs = [n for n, _ in trunk if n.startswith("acting.trunk.convs.")]
-    conv_lr = {n: config.conv_lr for n in convs} if config.conv_lr is not None else None
+    critic = named(net.critic, "critic") + named(net.acting.trunk, "acting.trunk")
+    convs = net.acting.trunk.convs
+    conv_lr = (
+        {n: config.conv_lr for n, _ in named(convs, "acting.trunk.convs")}
+        if config.conv_lr is not None and convs is not None
+        else None
+    )
     actors = named(net.acting.actors, "acting.actors")
     return {
         "critic": Owner(
