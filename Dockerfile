@@ -40,13 +40,20 @@ RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('/src/pyproject
  && if [ -n "$WHEELHOUSE" ]; then src="--no-index --find-links /tmp/wheelhouse"; else src=""; fi \
  && pip install $src -r /tmp/requirements.txt
 
+# Every package pyproject.toml's [tool.setuptools.packages.find] includes, one COPY each
+# (tests/deploy/test_image_install.py holds this list against pyproject and installs it).
 COPY hddpg /src/hddpg
 COPY protocol /src/protocol
+COPY scenarios /src/scenarios
 COPY services /src/services
 COPY agents /src/agents
+COPY deploy/check_install.py /tmp/check_install.py
+# check_install imports every module pip installed, so a package missing here fails the
+# build instead of every container's start.
 RUN if [ -n "$WHEELHOUSE" ]; then src="--no-index --find-links /tmp/wheelhouse"; else src=""; fi \
  && pip install $src /src \
- && python -c "import hddpg, protocol, services, agents, torch, zenoh, pybullet"
+ && python /tmp/check_install.py \
+ && python -c "import torch, zenoh, pybullet"
 
 # ---------------------------------------------------------------- final: the runtime
 FROM ${BASE_IMAGE}
