@@ -50,10 +50,14 @@ LearnerState: TypeAlias = dict[str, object]
 @dataclass(frozen=True)
 class Decision:
     """What a policy decided: ``action`` float32 in thesis units, and which actor chose it
-    (for DQN: the index of the chosen fixed skill)."""
+    (for DQN: the index of the chosen fixed skill). ``values``: where the actor was chosen
+    by value (h-DDPG's meta critic, DQN), the value of every choice in this state — what
+    the tests' action-gap diagnostics read; None where the choice was forced or there is
+    none."""
 
     action: npt.NDArray[np.float32]
     actor: int
+    values: npt.NDArray[np.float32] | None = None
 
 
 @dataclass(frozen=True)

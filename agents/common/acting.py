@@ -136,14 +136,21 @@ class ContinuousPolicy(PolicyBase[CC, N]):
     def _set_epsilon(self, epsilon: float) -> None:
         """No ε-greedy choice in this policy: ignored."""
 
-    def _decide(self, action_norm: torch.Tensor, g: int, explore: bool) -> Decision:
-        """Actor g's tanh output → thesis units, plus OU noise of intensity σ_g if exploring."""
+    def _decide(
+        self,
+        action_norm: torch.Tensor,
+        g: int,
+        explore: bool,
+        values: npt.NDArray[np.float32] | None = None,
+    ) -> Decision:
+        """Actor g's tanh output → thesis units, plus OU noise of intensity σ_g if exploring;
+        ``values`` are the choice's values (``Decision.values``), passed through."""
         a = action_norm.cpu().numpy()
         noise = self.noise.sample(float(self.sigma[g])) if explore else np.zeros_like(a)
         action = add_noise(
             a, noise, units=self.config.noise_units, action_max=self.config.action_max
         )
-        return Decision(action=action, actor=g)
+        return Decision(action=action, actor=g, values=values)
 
 
 def check_sensor_scale(config: AgentConfig, spec: ObsSpec) -> None:

@@ -85,28 +85,50 @@ class QHealth:
     spread: float
     advantage_spread: float | None
     choices: list[float] = field(default_factory=list)
+    q_abs_mean: float = 0.0
+    action_gap: float | None = None
+    churn: float | None = None
+    greedy: torch.Tensor | None = None
 
 
-def q_health(q: torch.Tensor, *, alternatives: bool = True) -> QHealth:
+def q_health(
+    q: torch.Tensor, *, alternatives: bool = True, previous_greedy: torch.Tensor | None = None
+) -> QHealth:
     """Q-values (N probe states, G columns): their spread across states and greedy choices.
 
-    ``spread`` is mean_g std_s Q(s, g). Where the columns are alternatives one of which is
-    chosen (the meta critic's actors, DQN's skills), ``advantage_spread`` is the same of
-    Q(s, g) − mean_g' Q(s, g'), which is 0 when the state only shifts every Q alike
-    (choices then depend on the output biases alone), and ``choices`` the fraction of
-    states whose greedy choice is g; per-task heads (multi-DDPG's critic, DDPG's one Q)
-    have neither.
+    ``spread`` is mean_g std_s Q(s, g); ``q_abs_mean`` mean |Q| (against the reward scale:
+    a meta Q far above the success reward is overestimated). Where the columns are
+    alternatives one of which is chosen (the meta critic's actors, DQN's skills),
+    ``advantage_spread`` is the same of Q(s, g) − mean_g' Q(s, g'), which is 0 when the
+    state only shifts every Q alike (choices then depend on the output biases alone),
+    ``choices`` the fraction of states whose greedy choice is g, ``action_gap`` the mean
+    over states of the top Q minus the second (near 0: the greedy choice turns on noise),
+    ``greedy`` each state's greedy choice and ``churn`` the fraction of states whose greedy
+    choice differs from ``previous_greedy`` (the same probe states at the previous
+    measurement; None without one). Per-task heads (multi-DDPG's critic, DDPG's one Q)
+    have none of these.
     """
     q = q.detach().float()
     many = q.shape[0] > 1
+    spread = float(q.std(dim=0).mean()) if many else 0.0
+    q_abs = float(q.abs().mean())
     if not alternatives:
-        return QHealth(spread=float(q.std(dim=0).mean()) if many else 0.0, advantage_spread=None)
+        return QHealth(spread=spread, advantage_spread=None, q_abs_mean=q_abs)
     adv = q - q.mean(dim=1, keepdim=True)
-    counts = torch.bincount(q.argmax(dim=1), minlength=q.shape[1]).float()
+    greedy = q.argmax(dim=1)
+    counts = torch.bincount(greedy, minlength=q.shape[1]).float()
+    top2 = q.topk(2, dim=1).values if q.shape[1] > 1 else None
+    churn = None
+    if previous_greedy is not None and previous_greedy.shape == greedy.shape:
+        churn = float((previous_greedy != greedy).float().mean())
     return QHealth(
-        spread=float(q.std(dim=0).mean()) if many else 0.0,
+        spread=spread,
         advantage_spread=float(adv.std(dim=0).mean()) if many else 0.0,
         choices=(counts / q.shape[0]).tolist(),
+        q_abs_mean=q_abs,
+        action_gap=float((top2[:, 0] - top2[:, 1]).mean()) if top2 is not None else None,
+        churn=churn,
+        greedy=greedy,
     )
 
 
@@ -164,8 +186,13 @@ def flat_health(
         out[f"active.{name}"] = a.active
     for name, h in q.items():
         out[f"{name}.q_spread"] = h.spread
+        out[f"{name}.q_abs_mean"] = h.q_abs_mean
         if h.advantage_spread is not None:
             out[f"{name}.advantage_spread"] = h.advantage_spread
+        if h.action_gap is not None:
+            out[f"{name}.action_gap"] = h.action_gap
+        if h.churn is not None:
+            out[f"{name}.churn"] = h.churn
         for g, c in enumerate(h.choices):
             out[f"{name}.choice_{g}"] = c
     for owner, values in norms.items():

@@ -17,6 +17,8 @@ import numpy.typing as npt
 import torch
 from torch import nn
 
+from agents.common import health
+from agents.common.health import QHealth
 from agents.common.acting import build_acting, check_sensor_scale
 from agents.common.batch import Batch, TensorBatch
 from agents.common.device import select_device
@@ -86,6 +88,7 @@ class LearnerBase(Generic[C, N]):
         self.test_performance = [0.0] * n_actors
         self.actor_lr_scale: torch.Tensor | None = None  # per-actor factor on actor_lr
         self.rng = torch.Generator().manual_seed(config.seed)
+        self._probe_greedy: dict[str, torch.Tensor] = {}  # for health's choice churn
 
     # -- the contract ---------------------------------------------------------------
     def update(self, batch: Batch) -> dict[str, float]:  # pragma: no cover - abstract
@@ -94,6 +97,15 @@ class LearnerBase(Generic[C, N]):
     def health(self, probe: Batch) -> dict[str, float]:
         """Network health on fixed probe states (``agents/common/health.py``); {} if none."""
         return {}
+
+    def _choice_health(self, name: str, q: torch.Tensor) -> QHealth:
+        """``health.q_health`` of chosen-among Q-values (meta critic, DQN), with the churn
+        of their greedy choices since this learner's previous health measurement on the
+        same probe states."""
+        h = health.q_health(q, previous_greedy=self._probe_greedy.get(name))
+        if h.greedy is not None:
+            self._probe_greedy[name] = h.greedy
+        return h
 
     def _measured_norms(self) -> dict[str, dict[str, float]]:
         """Each owner's norms of its latest measured update (health rows carry them); the

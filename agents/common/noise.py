@@ -27,5 +27,6 @@ class OUNoise:
         """Advance one step with intensity ``sigma`` and return the new state (float32)."""
         drift = self.theta * (self.mu - self.state) * self.dt
         diffusion = sigma * np.sqrt(self.dt) * self.rng.standard_normal(self.dim)
-        self.state = self.state + drift + diffusion
-        return self.state.astype(np.float32)
+        self.state = np.asarray(self.state + drift + diffusion, dtype=np.float64)
+        out: np.ndarray = self.state.astype(np.float32)
+        return out

@@ -35,7 +35,8 @@ class DQNPolicy(PolicyBase[DQNConfig, DQNActing]):
         """The greedy (or ε-greedy) skill, or the forced skill ``actor``."""
         self._check_actor(actor)
         image, sensors = self._obs(obs)
+        q = None
         if actor is None:
             q = self.network(image, sensors)[0].cpu().numpy()
             actor = epsilon_greedy(q, self.epsilon if explore else 0.0, self.rng)
-        return Decision(action=FIXED_ACTIONS[actor].copy(), actor=actor)
+        return Decision(action=FIXED_ACTIONS[actor].copy(), actor=actor, values=q)

@@ -94,7 +94,9 @@ class DQNLearner(LearnerBase[DQNConfig, DQNNetworks]):
         modules.update({f"q_fc{i + 1}": layer for i, layer in enumerate(a.q.layers[:-1])})
         with health.ReluProbe(modules) as relus:
             q = a(tb.image, tb.sensors)
-        return health.flat_health(relus.layers, {"q": health.q_health(q)}, self._measured_norms())
+        return health.flat_health(
+            relus.layers, {"q": self._choice_health("q", q)}, self._measured_norms()
+        )
 
     def exploration(self, env_steps: int) -> Exploration:
         c = self.config

@@ -50,7 +50,9 @@ class HDDPGPolicy(ContinuousPolicy[HDDPGConfig, HDDPGActing]):
         net = self.network
         image, sensors = self._obs(obs)
         maps = net.shared_maps(image)
+        q = None
         if actor is None:
             q = net.meta_q(maps, sensors)[0].cpu().numpy()
             actor = self.choice.choose(q, self.epsilon if explore else 0.0, self.rng)
-        return self._decide(net.action(actor, net.basic_features(maps, sensors))[0], actor, explore)
+        features = net.basic_features(maps, sensors)
+        return self._decide(net.action(actor, features)[0], actor, explore, values=q)

@@ -193,7 +193,7 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
             features = a.basic_features(maps, tb.sensors)
             action = tb.action / self.config.action_max
             q_basic = health.critic_q(probe_relus, "basic", critic, features, action)
-        q = {"meta_q": health.q_health(q_meta), "basic_q": health.q_health(q_basic)}
+        q = {"meta_q": self._choice_health("meta_q", q_meta), "basic_q": health.q_health(q_basic)}
         actions = a.all_actions(features)
         saturated = health.actors_saturation(actions)
         return health.flat_health(probe_relus.layers, q, self._measured_norms(), saturated)

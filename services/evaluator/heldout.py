@@ -25,7 +25,6 @@ N the acting weights of the learner's checkpoint ``ckpt-N.pt``.
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import math
 import time
@@ -37,6 +36,7 @@ import numpy as np
 
 from hddpg.errors import ConfigError
 from hddpg.machine import describe_machine
+from services.evaluator.testing import Episode, choice_figures, value_figures
 from services.runs import RunFolder
 
 Z95 = 1.959963984540054
@@ -119,6 +119,7 @@ def run_heldout(
     policy, env = policy_and_env(exp, weights)
     rewards, steps, events, trajectories = [], [], Counter(), []
     actors: list[tuple[int, ...]] = []
+    run: list[Episode] = []
     try:
         for j in range(episodes):
             poses: list[np.ndarray] | None = [] if j < keep_poses else None
@@ -128,6 +129,7 @@ def run_heldout(
             steps.append(ep.steps)
             events[str(ep.event)] += 1
             actors.append(ep.actors)
+            run.append(ep)
             if poses is not None:
                 trajectories.append({"poses": np.asarray(poses), "event": ep.event})
             if progress is not None:
@@ -145,25 +147,8 @@ def run_heldout(
         "steps_mean": float(np.mean(steps)),
         "events": dict(sorted(events.items())),
         **(choice_figures(actors) if policy.n_actors > 1 else {}),  # DDPG: one actor
+        **value_figures(run, exp.env.config.meta_reward),
         "_trajectories": trajectories,
-    }
-
-
-def choice_figures(episodes: list[tuple[int, ...]]) -> dict[str, Any]:
-    """Which actor acted how often over every step of ``episodes`` (each the actor of
-    each step: h-DDPG's greedy meta choice, DQN's fixed skill), and how often it changed
-    from one step to the next within an episode: a meta policy that dithers between
-    opposite skills ends its episodes at the time limit with its skills intact, and only
-    these figures tell that apart from a lost skill."""
-    choices = Counter(a for ep in episodes for a in ep)
-    total = sum(choices.values())
-    if total == 0:
-        return {}
-    switches = sum(a != b for ep in episodes for a, b in itertools.pairwise(ep))
-    transitions = total - sum(1 for ep in episodes if ep)
-    return {
-        "choices": {str(g): round(n / total, 4) for g, n in sorted(choices.items())},
-        "switch_rate": round(switches / transitions, 4) if transitions > 0 else 0.0,
     }
 
 
@@ -303,6 +288,11 @@ def main(argv: list[str] | None = None) -> int:
         )
     if shares:
         print(f"  choices (share of steps): {shares}; changed at {res['switch_rate']:.0%} of steps")
+    if "action_gap_mean" in res:
+        print(
+            f"  meta values: action gap {res['action_gap_mean']:.3f} (median "
+            f"{res['action_gap_median']:.3f}), greedy Q {res['q_max_mean']:.2f}"
+        )
     print(f"wrote {out}")
     if trajectories:
         png = out.with_suffix(".png")

@@ -170,7 +170,7 @@ class EvaluatorService(Service):
                 results.append(basic_result(per_actor, exp.basic_tasks(), evaluated))
             if exp.test_compound:
                 eps = compound_test(self.env, self.policy, seeds, self._poll)
-                results.append(compound_result(eps, evaluated))
+                results.append(compound_result(eps, evaluated, exp.env.config.meta_reward))
         except StoppedError:
             return
         finally:

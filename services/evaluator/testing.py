@@ -17,7 +17,9 @@ are compared on equal terms.
 
 from __future__ import annotations
 
+import itertools
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -32,14 +34,16 @@ from services.sim.units import thesis_to_env
 @dataclass(frozen=True)
 class Episode:
     """One test episode: scalar reward sum, steps, its last event, the reward sum of the
-    task it was scored on (basic tests), and which actor acted at each step (h-DDPG's
-    meta choice, DQN's fixed skill)."""
+    task it was scored on (basic tests), which actor acted at each step (h-DDPG's
+    meta choice, DQN's fixed skill), and at each step the chooser's value of every
+    choice (``Decision.values``; empty where choices were forced)."""
 
     reward: float
     steps: int
     event: str | None
     task_reward: float = 0.0
     actors: tuple[int, ...] = ()
+    values: tuple[tuple[float, ...], ...] = ()
 
     @property
     def success(self) -> bool:
@@ -73,11 +77,14 @@ def run_episode(
     policy.begin_episode()
     total, task_total, steps, event = 0.0, 0.0, 0, None
     actors: list[int] = []
+    values: list[tuple[float, ...]] = []
     while True:
         if stop():
             raise StoppedError
         decision = policy.act(obs, explore=False, actor=actor)
         actors.append(decision.actor)
+        if decision.values is not None:
+            values.append(tuple(float(v) for v in decision.values))
         obs, reward, terminated, truncated, info = env.step(thesis_to_env(decision.action))
         if poses is not None:
             poses.append(info["pose"].copy())
@@ -87,7 +94,65 @@ def run_episode(
             task_total += float(info["rewards"][task])
         event = info["event"]
         if terminated or truncated:
-            return Episode(total, steps, event, task_total, tuple(actors))
+            return Episode(total, steps, event, task_total, tuple(actors), tuple(values))
+
+
+def choice_figures(episodes: Sequence[tuple[int, ...]]) -> dict[str, Any]:
+    """Which actor acted how often over every step of ``episodes`` (each the actor of
+    each step: h-DDPG's greedy meta choice, DQN's fixed skill), and how often it changed
+    from one step to the next within an episode: a meta policy that dithers between
+    opposite skills ends its episodes at the time limit with its skills intact, and only
+    these figures tell that apart from a lost skill."""
+    choices = Counter(a for ep in episodes for a in ep)
+    total = sum(choices.values())
+    if total == 0:
+        return {}
+    switches = sum(a != b for ep in episodes for a, b in itertools.pairwise(ep))
+    transitions = total - sum(1 for ep in episodes if ep)
+    return {
+        "choices": {str(g): round(n / total, 4) for g, n in sorted(choices.items())},
+        "switch_rate": round(switches / transitions, 4) if transitions > 0 else 0.0,
+    }
+
+
+def value_figures(
+    episodes: Sequence[Episode], success_reward: float | None = None
+) -> dict[str, Any]:
+    """The chooser's values over every step of ``episodes`` (h-DDPG's meta critic, DQN):
+
+    - ``action_gap_mean`` / ``action_gap_median``: top value minus the second, per step.
+      A gap near 0 means the greedy choice turns on noise in Q — a meta policy that
+      dithers (its greedy skill changes at most steps) or flips between checkpoints;
+    - ``q_max_mean``: the greedy value, averaged over steps; with ``success_reward``, its
+      ratio to that reward (``q_max_over_success``): a Q far above what any return can be
+      (overestimation) or collapsed towards 0 shows here.
+
+    {} when no step carried values (forced actors, DDPG)."""
+    rows = [v for e in episodes for v in e.values if len(v) > 1]
+    if not rows:
+        return {}
+    q = np.sort(np.asarray(rows, dtype=np.float64), axis=1)
+    gaps, q_max = q[:, -1] - q[:, -2], q[:, -1]
+    out: dict[str, Any] = {
+        "action_gap_mean": round(float(gaps.mean()), 5),
+        "action_gap_median": round(float(np.median(gaps)), 5),
+        "q_max_mean": round(float(q_max.mean()), 5),
+    }
+    if success_reward:
+        out["q_max_over_success"] = round(float(q_max.mean()) / success_reward, 5)
+    return out
+
+
+def meta_details(
+    episodes: Sequence[Episode], success_reward: float | None = None
+) -> dict[str, float]:
+    """``meta.*`` details of a compound test where the chooser picks among actors: the
+    switch rate (``choice_figures``) and the value figures (``value_figures``)."""
+    if not any(e.values for e in episodes):
+        return {}
+    switch = choice_figures([e.actors for e in episodes]).get("switch_rate", 0.0)
+    values = value_figures(episodes, success_reward)
+    return {"meta.switch_rate": float(switch), **{f"meta.{k}": float(v) for k, v in values.items()}}
 
 
 def basic_test(
@@ -156,8 +221,11 @@ def basic_result(
     )
 
 
-def compound_result(episodes: Sequence[Episode], evaluated: Evaluated) -> EvalResult:
-    """The compound test: success rate, mean episode reward ± std, mean steps."""
+def compound_result(
+    episodes: Sequence[Episode], evaluated: Evaluated, success_reward: float | None = None
+) -> EvalResult:
+    """The compound test: success rate, mean episode reward ± std, mean steps; where a
+    chooser picks actors by value, its ``meta.*`` diagnostics (``meta_details``)."""
     rewards = [e.reward for e in episodes]
     events = [e.event for e in episodes]
     return EvalResult(
@@ -177,5 +245,6 @@ def compound_result(episodes: Sequence[Episode], evaluated: Evaluated) -> EvalRe
             "crash_rate": float(np.mean([ev == "crash" for ev in events])),
             "timeout_rate": float(np.mean([ev == "time_limit" for ev in events])),
             "stuck_rate": float(np.mean([ev == "stuck" for ev in events])),
+            **meta_details(episodes, success_reward),
         },
     )

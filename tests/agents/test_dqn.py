@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from numpy_nets import mlp, scaled_sensors
 
@@ -10,6 +11,7 @@ from agents.common.spec import ObsSpec
 from agents.dqn.acting import DQNPolicy
 from agents.dqn.config import FIXED_ACTIONS, DQNConfig
 from agents.dqn.learning import DQNLearner
+from agents.registry import algorithm
 
 SENSORS = ObsSpec(frame_stack=4, image=False)
 
@@ -63,6 +65,17 @@ def test_policy_returns_the_chosen_fixed_skill_and_its_index():
     policy.set_exploration(epsilon=0.0)
     assert policy.act(obs, explore=True).actor == greedy.actor
     assert policy.act(obs, explore=False, actor=3).actor == 3
+
+
+@pytest.mark.parametrize("name", ["dqn", "hddpg"])
+def test_a_policy_choosing_by_value_reports_its_values_and_none_when_forced(name):
+    spec = algorithm(name)
+    policy = spec.make_policy(spec.config_cls(), SENSORS)
+    obs = {"sensors": np.random.default_rng(0).uniform(0, 5, 6).astype(np.float32)}
+    chosen = policy.act(obs, explore=False)
+    assert chosen.values is not None and chosen.values.shape == (4,)
+    assert chosen.actor == int(np.argmax(chosen.values))
+    assert policy.act(obs, explore=False, actor=2).values is None
 
 
 def test_exploration_epsilon_follows_the_adapted_dqn_schedule():

@@ -156,3 +156,30 @@ def test_dqn_health_reports_its_layers_and_its_choice_between_the_fixed_skills(m
     values = learner.health(probe)
     assert "q_fc1 dead (0% of units alive)" in health.warnings(values)
     assert any(w.startswith("q blind") for w in health.warnings(values))
+
+
+def test_q_health_measures_the_action_gap_q_magnitude_and_churn_by_hand():
+    q = torch.tensor([[1.0, 3.0, 2.5], [-4.0, 0.0, -1.0]])  # greedy 1 (gap 0.5), 1 (gap 1.0)
+    h = health.q_health(q)
+    assert h.action_gap == pytest.approx(0.75)
+    assert h.q_abs_mean == pytest.approx((1 + 3 + 2.5 + 4 + 0 + 1) / 6)
+    assert h.churn is None and h.greedy.tolist() == [1, 1]
+    later = health.q_health(
+        torch.tensor([[1.0, 3.0, 2.5], [0.0, -1.0, 2.0]]), previous_greedy=h.greedy
+    )
+    assert later.churn == pytest.approx(0.5)  # state 2's greedy choice moved from 1 to 2
+    per_task = health.q_health(q, alternatives=False)
+    assert per_task.action_gap is None and per_task.churn is None
+
+
+def test_the_meta_critics_churn_is_measured_between_health_measurements(probe, make_batch):
+    learner = fresh_learner()
+    first = learner.health(probe)
+    assert "meta_q.churn" not in first  # nothing to compare with yet
+    assert first["meta_q.action_gap"] >= 0.0 and first["meta_q.q_abs_mean"] > 0.0
+    assert learner.health(probe)["meta_q.churn"] == 0.0  # same weights, same choices
+    with torch.no_grad():  # make actor 3 the greedy choice in every state
+        learner.networks.acting.meta_critic.layers[-1].bias.copy_(torch.tensor([0, 0, 0, 1e3]))
+    moved = learner.health(probe)
+    assert moved["meta_q.churn"] == pytest.approx(1.0 - first["meta_q.choice_3"])
+    assert moved["meta_q.choice_3"] == 1.0 and moved["meta_q.action_gap"] > 900

@@ -271,3 +271,19 @@ def test_the_health_figure_draws_the_layers_and_critic_each_algorithm_measures(t
     dqn = [{"updates": 0, "alive.q_fc1": 0.7, "q.q_spread": 0.1, "q.advantage_spread": 0.02}]
     assert blindness_key(dqn) == "q.advantage_spread"  # what health.warnings reads
     assert plot_health({"m": multi}, tmp_path / "h.png").stat().st_size > 1000
+
+
+def test_meta_diagnostics_of_a_compound_test_by_hand():
+    values = ((1.0, 3.0, 2.0, 0.0), (2.0, 2.5, 0.0, 0.0), (0.0, 0.0, 4.0, 1.0))
+    episodes = [
+        Episode(10.0, 3, "success", actors=(1, 1, 2), values=values),  # gaps 1, 0.5, 3
+        Episode(-5.0, 2, "crash", actors=(0, 3), values=((5.0, 1.0, 1.0, 1.0),) * 2),  # 4, 4
+    ]
+    details = compound_result(episodes, EVALUATED, success_reward=10.0).details
+    assert details["meta.switch_rate"] == pytest.approx(2 / 3, abs=1e-4)  # 1 of 2, 1 of 1
+    assert details["meta.action_gap_mean"] == pytest.approx((1 + 0.5 + 3 + 4 + 4) / 5)
+    assert details["meta.action_gap_median"] == pytest.approx(3.0)
+    assert details["meta.q_max_mean"] == pytest.approx((3 + 2.5 + 4 + 5 + 5) / 5)
+    assert details["meta.q_max_over_success"] == pytest.approx(3.9 / 10)
+    forced = [Episode(1.0, 2, None, actors=(0, 0))]  # no values: DDPG, forced actors
+    assert not any(k.startswith("meta.") for k in compound_result(forced, EVALUATED).details)
