@@ -195,12 +195,19 @@ class HeldEpsilonGreedy:
     last long enough to matter: a uniformly random skill each step rarely strings the
     turns and runs of a doorway escape together (``services.sim.random_skills``).
     While a pick is held no coin is tossed; a greedy choice is never held.
+
+    With ``zeta`` (εz-greedy, Dabney et al. 2021) each exploratory pick is held for a
+    duration drawn from the zeta distribution of that exponent (``rng.zipf``; μ = 2 in
+    the paper: half the picks last 1 step, a heavy tail lasts the episode) instead of
+    ``hold`` steps.
     """
 
-    def __init__(self, hold: int = 1) -> None:
+    def __init__(self, hold: int = 1, *, zeta: float | None = None) -> None:
         if not (isinstance(hold, int) and hold >= 1):
             raise ConfigError(f"epsilon-greedy hold: expected an integer >= 1, got {hold!r}")
-        self.hold = hold
+        if zeta is not None and not zeta > 1.0:
+            raise ConfigError(f"epsilon-greedy zeta: expected an exponent > 1, got {zeta!r}")
+        self.hold, self.zeta = hold, zeta
         self._held, self._left = 0, 0
 
     def reset(self) -> None:
@@ -218,7 +225,9 @@ class HeldEpsilonGreedy:
             self._left -= 1
             return self._held
         if rng.random() < epsilon:
-            self._held, self._left = int(rng.integers(len(q))), self.hold - 1
+            self._held = int(rng.integers(len(q)))
+            hold = self.hold if self.zeta is None else int(rng.zipf(self.zeta))
+            self._left = hold - 1
             return self._held
         self._left = 0
         return int(np.argmax(q))

@@ -18,10 +18,10 @@ import torch
 from torch import nn
 
 from agents.common import health
-from agents.common.health import QHealth
 from agents.common.acting import build_acting, check_sensor_scale
 from agents.common.batch import Batch, TensorBatch
 from agents.common.device import select_device
+from agents.common.health import QHealth
 from agents.common.layers import LearnerNetworks
 from agents.common.optim import Owner
 from agents.common.schedules import performance_annealed

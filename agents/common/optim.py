@@ -49,6 +49,9 @@ class Owner:
     - ``"decoupled"`` (Loshchilov & Hutter's AdamW): W ← W·(1 − lr·coef) beside the Adam
       step on the TD gradient alone — the same coefficient as a shrink proportional to W.
 
+    ``clip_norm`` clips the loss's gradient (before the L2 term) to that global norm, as
+    ``torch.nn.utils.clip_grad_norm_`` does (the factor min(1, clip / (‖g‖ + 1e-6))).
+
     ``lrs`` overrides the learning rate of named parameters (an Adam parameter group each):
     h-DDPG's shared conv can learn slower than the meta critic's FC layers.
 
@@ -73,6 +76,7 @@ class Owner:
         l2: float = 0.0,
         l2_style: L2Style = "gradient",
         lrs: Mapping[str, float] | None = None,
+        clip_norm: float | None = None,
     ) -> None:
         if not named_params:
             raise ValueError(f"optimiser {name!r} owns no parameters")
@@ -85,6 +89,7 @@ class Owner:
         self.l2, self.l2_style = float(l2), l2_style
         self.weights = [i for i, p in enumerate(self.params) if p.dim() >= 2]
         self.lrs = [float((lrs or {}).get(n, lr)) for n in self.names]
+        self.clip_norm = clip_norm
         self.measure = False
         self.norms: dict[str, float] = {}
         self.optimizer: torch.optim.Optimizer
@@ -107,6 +112,10 @@ class Owner:
         if self.measure:
             self.norms = self._norms(grads)
             self.measure = False
+        if self.clip_norm is not None:
+            total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+            factor = torch.clamp(self.clip_norm / (total + 1e-6), max=1.0)
+            grads = list(torch._foreach_mul(grads, factor))
         if self.l2 and self.l2_style == "decoupled":
             with torch.no_grad():
                 for i in self.weights:

@@ -24,7 +24,7 @@ class HDDPGPolicy(ContinuousPolicy[HDDPGConfig, HDDPGActing]):
         build = functools.partial(HDDPGActing, config, spec)
         super().__init__(config, spec, build, device, config.ou_sigma_init)
         self.epsilon = config.epsilon_start
-        self.choice = HeldEpsilonGreedy(config.meta_explore_hold)
+        self.choice = HeldEpsilonGreedy(config.meta_explore_hold, zeta=config.meta_explore_zeta)
 
     def begin_episode(self) -> None:
         super().begin_episode()

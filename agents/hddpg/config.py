@@ -52,6 +52,18 @@ class HDDPGConfig(ContinuousActionConfig):
     per-step choices almost never escape through the doorway, and with them the meta
     critic saw no success after episode 310; held 10 steps, 70 % at episode 900, same
     seed (docs/REPRODUCTION.md). Scenarios 1 and 2 keep 1 (not A/B-tested with 10).
+
+    Arms of the meta-level A/B study (issue 20; each off by default = Algorithm 5.1):
+
+    - ``meta_double``: Double-DQN targets (van Hasselt et al. 2016) — the online meta
+      critic picks g* = argmax_g Q_m(s', g), the target one values it — against the
+      max's overestimation (costs one more online shared-conv pass per update);
+    - ``meta_grad_clip``: the meta critic's TD gradient clipped to this global norm
+      before Adam (with ``meta_loss = "huber"``, DQN's recipe);
+    - ``meta_tau``: the target meta critic's FC layers follow at this φ instead of
+      ``tau`` (the target shared conv, which every target reads, keeps ``tau``);
+    - ``meta_explore_zeta``: εz-greedy (Dabney et al. 2021) — an exploratory pick is
+      held for n ~ zeta(μ) steps (μ = 2 in the paper) instead of ``meta_explore_hold``.
     """
 
     n_actors: int = 4
@@ -88,6 +100,10 @@ class HDDPGConfig(ContinuousActionConfig):
     epsilon_end: float = 0.1
     epsilon_anneal_steps: int = 20_000
     meta_explore_hold: int = 1
+    meta_explore_zeta: float | None = None
+    meta_double: bool = False
+    meta_grad_clip: float | None = None
+    meta_tau: float | None = None
     max_episodes: int = 5000
     max_episode_steps: int = 50
 
@@ -110,6 +126,18 @@ class HDDPGConfig(ContinuousActionConfig):
         )
         if self.shared_conv_lr is not None:
             checks.positive(self, "shared_conv_lr")
+        if self.meta_grad_clip is not None:
+            checks.positive(self, "meta_grad_clip")
+        if self.meta_tau is not None:
+            checks.positive(self, "meta_tau")
+            checks.unit_interval(self, "meta_tau")
+        if self.meta_explore_zeta is not None:
+            checks.require(
+                self.meta_explore_zeta > 1.0 and self.meta_explore_hold == 1,
+                "HDDPGConfig.meta_explore_zeta",
+                "a zeta exponent > 1, with meta_explore_hold = 1 (one way to hold)",
+                self.meta_explore_zeta,
+            )
         checks.require(
             self.meta_init in ("lillicrap", "he"),
             "HDDPGConfig.meta_init",

@@ -7,6 +7,7 @@ lists the meta update first; we follow the text and the issue):
 1. targets  g* = update_count mod G, one target actor chosen in turn       (§5.3.2)
             y_b,g = r_b,g + γ_b·(1 − terminated)·Q'_b,g(s', π'_{g*}(s'))   (eq 4.2)
             y_m   = r_m + γ_m·(1 − terminated)·max_g Q'_m(s', g)             (eq 5.2)
+            (``meta_double``: Q'_m(s', argmax_g Q_m(s', g)), Double DQN)
 2. basic critic  minimise mean Σ_g (Q_b,g(s, a) − y_b,g)² + L2              (eq 4.1)
 3. actors   each actor g ascends ∇_a Q_b,g(s, a)|_{a=π_g(s)} · ∇ π_g(s)    (eq 4.3)
 4. meta critic   minimise mean (Q_m(s, g_t) − y_m)² + L2, g_t = the actor that
@@ -34,7 +35,7 @@ from agents.common.batch import Batch, BatchError, TensorBatch
 from agents.common.learning import Exploration, LearnerBase, metrics, named
 from agents.common.optim import Owner
 from agents.common.spec import ObsSpec
-from agents.common.targets import bootstrapped_target
+from agents.common.targets import bootstrapped_target, hard_update, soft_update
 from agents.hddpg.config import HDDPGConfig
 from agents.hddpg.exploration import epsilon, ou_sigma
 from agents.hddpg.networks import HDDPGNetworks
@@ -77,6 +78,7 @@ def parameter_owners(net: HDDPGNetworks, config: HDDPGConfig) -> dict[str, Owner
             l2=config.meta_l2,
             l2_style=style,
             lrs=shared_lr,
+            clip_norm=config.meta_grad_clip,
         ),
     }
 
@@ -89,6 +91,23 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
     ) -> None:
         super().__init__(config, spec, device, lambda: HDDPGNetworks(config, spec), config.n_actors)
         self.owners = parameter_owners(self.networks, config)
+        pairs = zip(self.targets.named_parameters(), self.networks.parameters(), strict=True)
+        meta = [(t, o) for (n, t), o in pairs if n.startswith("acting.meta_critic.")]
+        self._meta_targets = ([t for t, _ in meta], [o for _, o in meta])
+
+    def _soft_update(self, phi: float) -> None:
+        """Eq 4.4 for every target; with ``meta_tau`` the target meta critic's FC layers
+        then take that φ instead (their lerp at ``tau`` is overwritten by a lerp from the
+        pre-update values, so each parameter moves exactly once)."""
+        meta_tau = self.config.meta_tau
+        if meta_tau is None or meta_tau == phi:
+            super()._soft_update(phi)
+            return
+        targets, online = self._meta_targets
+        before = [t.detach().clone() for t in targets]
+        super()._soft_update(phi)
+        hard_update(targets, before)
+        soft_update(targets, online, meta_tau)
 
     # -- the equations ----------------------------------------------------------------
     def target_actor(self) -> int:
@@ -101,8 +120,14 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
         t = self.targets
         maps = t.acting.shared_maps(tb.next_image)
         q_meta = t.acting.meta_q(maps, tb.next_sensors)
+        if self.config.meta_double:  # g* by the online meta critic, valued by the target
+            online = self.networks.acting
+            g_star = online.meta_q(online.shared_maps(tb.next_image), tb.next_sensors).argmax(1)
+            next_value = q_meta.gather(1, g_star.unsqueeze(1)).squeeze(1)
+        else:
+            next_value = q_meta.max(dim=1).values
         y_meta = bootstrapped_target(
-            tb.meta_reward, tb.terminated, self.config.meta_gamma, q_meta.max(dim=1).values
+            tb.meta_reward, tb.terminated, self.config.meta_gamma, next_value
         )
         features = t.acting.basic_features(maps, tb.next_sensors)
         q_basic = t.basic_critic(features, t.acting.action(self.target_actor(), features))

@@ -230,3 +230,75 @@ def test_hddpg_policy_holds_exploratory_choices_within_an_episode_only():
     assert len({e[0] for e in episodes}) > 1
     with pytest.raises(ConfigError, match="meta_explore_hold"):
         HDDPGConfig(meta_explore_hold=0)
+
+
+# -- arms of the meta-level A/B study (off by default) ------------------------------------
+
+
+def test_double_dqn_meta_target_values_the_online_critics_choice_with_the_target(make_batch):
+    rng = np.random.default_rng(0)
+    config = HDDPGConfig(batch_size=6, meta_double=True)
+    learner = HDDPGLearner(config, SENSORS, device="cpu")
+    learner.update(make_batch(SENSORS, 4, 8, rng))
+    with torch.no_grad():  # make the online and target critics disagree on the best actor
+        learner.networks.acting.meta_critic.layers[-1].bias.copy_(torch.tensor([0, 0, 5.0, 0]))
+    terminated = np.array([False, True, False, True, False, False])
+    batch = make_batch(SENSORS, 4, 6, rng, terminated=terminated)
+    y_meta, _ = learner.td_targets(batch.to_tensors(learner.device))
+
+    f = scaled_sensors(batch.next_sensors, config.sensor_scale)
+    g_star = mlp(f, learner.networks.acting.meta_critic).argmax(axis=1)
+    assert (g_star == 2).all()
+    target_q = mlp(f, learner.targets.acting.meta_critic)
+    assert (target_q.argmax(axis=1) != 2).any()  # the plain max would value another actor
+    alive = (~terminated).astype(np.float64)
+    np.testing.assert_allclose(
+        y_meta.numpy(),
+        batch.meta_reward + 0.99 * alive * target_q[np.arange(6), g_star],
+        rtol=1e-5,
+        atol=1e-5,
+    )
+
+
+def test_meta_tau_moves_the_target_meta_critic_at_its_own_rate_and_the_rest_at_tau():
+    learner = HDDPGLearner(HDDPGConfig(meta_tau=0.1), IMAGE, device="cpu")
+    with torch.no_grad():
+        for p in learner.networks.parameters():
+            p.add_(1.0)  # online = target + 1 everywhere
+    before = {n: p.clone() for n, p in learner.targets.named_parameters()}
+    learner._soft_update(learner.config.tau)
+    for name, p in learner.targets.named_parameters():
+        rate = 0.1 if name.startswith("acting.meta_critic.") else 0.001
+        torch.testing.assert_close(p, before[name] + rate, rtol=0, atol=1e-6)
+
+
+def test_meta_gradient_clipping_scales_the_td_gradient_to_the_global_norm():
+    from agents.common.optim import Owner
+
+    w = torch.nn.Parameter(torch.zeros(3))
+    sgd = Owner("w", [("w", w)], 1.0, optimizer=lambda ps: torch.optim.SGD(ps, lr=1.0))
+    sgd.clip_norm = 2.0
+    sgd.step((torch.tensor([3.0, 4.0, 0.0]) * w).sum())  # gradient (3, 4, 0), norm 5
+    torch.testing.assert_close(w.detach(), torch.tensor([-1.2, -1.6, 0.0]), rtol=0, atol=1e-5)
+    sgd.step((torch.tensor([0.3, 0.4, 0.0]) * w).sum())  # norm 0.5 < 2: untouched
+    torch.testing.assert_close(w.detach(), torch.tensor([-1.5, -2.0, 0.0]), rtol=0, atol=1e-5)
+    owners = HDDPGLearner(HDDPGConfig(meta_grad_clip=10.0), IMAGE, device="cpu").owners
+    assert owners["meta_critic"].clip_norm == 10.0 and owners["basic_critic"].clip_norm is None
+
+
+def test_ez_greedy_holds_each_exploratory_pick_for_a_zeta_drawn_duration():
+    q = np.array([0.0, 1.0, 0.0, 0.0])
+    choice, rng = HeldEpsilonGreedy(zeta=2.0), np.random.default_rng(3)
+    picks = [choice.choose(q, 1.0, rng) for _ in range(400)]
+    mirror, expected = np.random.default_rng(3), []
+    while len(expected) < 400:  # the same draws: coin, actor, duration
+        mirror.random()
+        g = int(mirror.integers(4))
+        expected += [g] * int(mirror.zipf(2.0))
+    assert picks == expected[:400]
+    with pytest.raises(ConfigError, match="meta_explore_zeta"):
+        HDDPGConfig(meta_explore_zeta=2.0, meta_explore_hold=10)
+    with pytest.raises(ConfigError, match="meta_explore_zeta"):
+        HDDPGConfig(meta_explore_zeta=1.0)
+    with pytest.raises(ConfigError, match="meta_tau"):
+        HDDPGConfig(meta_tau=1.5)
