@@ -18,8 +18,10 @@ as JSON (``runs/<run>/heldout-<which>.json``, or ``--out``) and a picture of the
 ``--pictures`` trajectories (``.png`` beside it).
 
 ``--checkpoint best`` is the policy of the run's best periodic test, ``latest`` that of
-its latest test (both kept by the evaluator in ``runs/<run>/policies/``), and an integer
-N the acting weights of the learner's checkpoint ``ckpt-N.pt``.
+its latest test (both kept by the evaluator in ``runs/<run>/policies/``), ``final`` the
+acting weights of the learner's newest checkpoint (written when it stops: the policy
+training ended with, what ``hddpg report`` calls the final policy), and an integer N
+those of ``ckpt-N.pt``.
 """
 
 from __future__ import annotations
@@ -27,7 +29,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import math
 import time
 from collections import Counter
 from pathlib import Path
@@ -37,20 +38,8 @@ import numpy as np
 
 from hddpg.errors import ConfigError
 from hddpg.machine import describe_machine
+from services.evaluator.stats import wilson_interval
 from services.runs import RunFolder
-
-Z95 = 1.959963984540054
-
-
-def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (95 % by default)."""
-    if n <= 0:
-        return 0.0, 1.0
-    p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def checkpoint_weights(folder: RunFolder, exp: Any, sequence: int) -> dict[str, np.ndarray]:
@@ -76,15 +65,31 @@ def checkpoint_weights(folder: RunFolder, exp: Any, sequence: int) -> dict[str, 
 def saved_weights(
     folder: RunFolder, exp: Any, which: str
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """``--checkpoint`` ``best`` | ``latest`` (the evaluator's kept policies) | N (the
-    acting weights of ``ckpt-N.pt``): the weights and what they come from."""
+    """``--checkpoint`` ``best`` | ``latest`` (the evaluator's kept policies) | ``final``
+    (the newest learner checkpoint: the weights training ended with, which may be newer
+    than the latest test's) | N (the acting weights of ``ckpt-N.pt``): the weights and
+    what they come from."""
     from services.evaluator.policies import load_policy_weights
 
     if which in ("best", "latest"):
         return load_policy_weights(folder.policies, which)
+    if which == "final":
+        sequence = final_checkpoint(folder)
+        return checkpoint_weights(folder, exp, sequence), {"checkpoint": sequence, "final": True}
     if which.isdigit():
         return checkpoint_weights(folder, exp, int(which)), {"checkpoint": int(which)}
-    raise ConfigError(f"--checkpoint: expected best, latest or a number, got {which!r}")
+    raise ConfigError(f"--checkpoint: expected best, latest, final or a number, got {which!r}")
+
+
+def final_checkpoint(folder: RunFolder) -> int:
+    """The sequence number of the run's newest learner checkpoint (the learner writes one
+    when it stops), so ``--checkpoint final`` tests the policy training ended with."""
+    from services.learner.checkpoint import list_checkpoints
+
+    found = list_checkpoints(folder.checkpoints)
+    if not found:
+        raise ConfigError(f"--checkpoint final: {folder.checkpoints} holds no checkpoint")
+    return max(sequence for sequence, _ in found)
 
 
 def policy_and_env(exp: Any, weights: dict[str, np.ndarray]) -> tuple[Any, Any]:
@@ -239,7 +244,11 @@ def _parser() -> argparse.ArgumentParser:
         description="Held-out test of a run's saved policy (success with a Wilson 95 % interval).",
     )
     p.add_argument("run", help="run id (a folder under --runs-dir)")
-    p.add_argument("--checkpoint", default="best", help="best | latest | N (ckpt-N.pt)")
+    p.add_argument(
+        "--checkpoint",
+        default="best",
+        help="best | latest (the tested policies) | final (the newest learner checkpoint) | N",
+    )
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--runs-dir", type=Path, default=Path("runs"))
     p.add_argument("--pictures", type=int, default=10, help="trajectories drawn (0: none)")

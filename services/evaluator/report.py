@@ -45,8 +45,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from hddpg.errors import ConfigError
-from services.evaluator.heldout import wilson_interval
 from services.evaluator.plots import draw_compound, draw_skills, read_eval_log
+from services.evaluator.stats import wilson_interval
 
 SCENARIOS = ("ApproachObject", "ApproachTarget", "DoorwayEscape")
 ALGORITHMS = ("dqn", "ddpg", "hddpg")

@@ -1,4 +1,5 @@
-"""The held-out test's figures: the Wilson interval and which tested policy is kept."""
+"""The held-out test's figures: the Wilson interval, which tested policy is kept, and which
+checkpoint ``--checkpoint final`` tests."""
 
 from __future__ import annotations
 
@@ -9,22 +10,9 @@ import pytest
 
 from hddpg.errors import ConfigError
 from protocol.messages import EvalResult
-from services.evaluator.heldout import choice_figures, wilson_interval
+from services.evaluator.heldout import choice_figures, final_checkpoint
 from services.evaluator.policies import PolicyKeeper, load_policy_weights
-
-
-@pytest.mark.parametrize(
-    ("k", "n", "lo", "hi"),
-    [
-        (95, 100, 0.8882, 0.9785),
-        (10, 10, 0.7225, 1.0),
-        (0, 10, 0.0, 0.2775),
-        (50, 100, 0.4038, 0.5962),
-    ],
-)
-def test_wilson_interval_matches_the_textbook_values(k, n, lo, hi):
-    got = wilson_interval(k, n)
-    assert got == pytest.approx((lo, hi), abs=1e-4)
+from services.runs import RunFolder
 
 
 def compound(success: float, reward: float, episode: int) -> EvalResult:
@@ -78,3 +66,18 @@ def test_a_one_actor_policy_reports_no_choices():
     res = run_heldout(exp, weights, 1)
     assert res["episodes"] == 1 and sum(res["events"].values()) == 1
     assert "choices" not in res and "switch_rate" not in res
+    # the interval is of the episodes run (n = 1), by hand: centre = half = (z²/2)/(1 + z²)
+    # for 0 of 1, so [0, z²/(1 + z²)] = [0, 0.7934]; n = 10 would give [0, 0.2775]
+    hand = {0: (0.0, 0.7934), 1: (0.2066, 1.0)}[res["events"].get("success", 0)]
+    assert res["success_wilson95"] == pytest.approx(hand, abs=1e-4)
+
+
+def test_final_is_the_newest_learner_checkpoint_by_number(tmp_path):
+    folder = RunFolder(tmp_path, "r")
+    with pytest.raises(ConfigError, match="holds no checkpoint"):
+        final_checkpoint(folder)
+    folder.checkpoints.mkdir(parents=True)
+    for sequence in (3, 12, 9):
+        (folder.checkpoints / f"ckpt-{sequence:012d}.pt").write_bytes(b"")
+    (folder.checkpoints / f"ckpt-{40:012d}.manifest.json").write_text("{}")  # no .pt: not one
+    assert final_checkpoint(folder) == 12
