@@ -137,7 +137,7 @@ COMMANDS: dict[str, Command] = {
         _eval, "held-out test of a run's saved policy: success with a Wilson 95 % interval"
     ),
     "health": Command(_health, "network health of a run's newest checkpoint: live units, Q spread"),
-    "report": Command(_report, "Table 5-2 and its figures, rebuilt from the committed results"),
+    "report": Command(_report, "Table 5-2 and its figures from run folders (default out: report/)"),
     "play": Command(_play, "film a run's saved policy: MP4 of top view and camera, trajectories"),
     "params": Command(_params, "print the parameter-count table against the thesis's figures"),
     "runs": Command(_runs, "runs at a glance: status, episodes, best test, checkpoint, age"),

@@ -1,28 +1,31 @@
-"""Table 5-2 and its figures, regenerated from committed results.
+"""Table 5-2 and its figures, regenerated from run folders.
 
-    hddpg report [docs/results] [--cells docs/results/cells.toml] [--out docs]
+    hddpg report [RESULTS] [--cells RESULTS/cells.toml] [--out report]
+    hddpg report [RUNS_DIR] --runs RUN [RUN ...] [--out report]
 
-Reads each run folder that ``python -m services.evaluator.publish`` wrote
-(``config.toml``, ``run.json``, ``eval.jsonl``, ``heldout-best.json``,
-``training.json``) and the curated list of which
-runs are which cell's seeds (``cells.toml``: A/B runs and runs of superseded defaults
-are published too, but are not cells), then writes:
+The first form reads the published run folders (``python -m services.evaluator.publish``
+writes them: ``config.toml``, ``run.json``, ``eval.jsonl``, ``heldout-*.json``,
+``training.json``) that ``cells.toml`` lists as each cell's seeds (A/B runs and runs of
+superseded defaults are published too, but are not cells). The second takes any runs —
+run ids under RUNS_DIR (default ``runs``) or folder paths — and groups them by algorithm,
+scenario and configuration (every setting but ``[run]``'s), so a user's own seeds need
+no cells.toml. Both write, under ``--out`` (default ``report/``, never docs/ unless
+asked):
 
-- ``<out>/TABLE_5_2.md``: the thesis's Table 5-2 beside ours in its own form (best
-  10-episode test: reward ± std, success) and in a stricter one (the best policy's
-  100-episode held-out test with a Wilson 95 % interval, mean steps, events; the episode
-  at which a test first reached 80 %), how far each run got (episodes of its target,
-  why it stopped, wall-clock: ``run.json``), how its training episodes ended in its
-  first, best and last eighth (``training.json``: still learning at the end?), one row
-  per seed and a verdict per cell, and the compute of all of them;
-- ``<out>/img/report_<scenario>.png``: per scenario, compound success against episode
-  for every algorithm and seed (the comparison), the share of training episodes ending
-  in success by eighths of each run (``training.json``; 10-episode tests are ±15 %,
-  an eighth of a run is hundreds of episodes), and h-DDPG's actors' skill curves
-  (Fig 5.3) and compound success bars with the reward line and std band (Fig 5.5);
-- ``<out>/img/report_incompetent.png`` when ``cells.toml`` names an ``[incompetent]``
-  run and the same seed without the incompetent actor (§5.7): both runs' skills
-  (Fig 5.6) and their compound success side by side (Fig 5.7), and a table line each.
+- ``TABLE_5_2.md``: one row per seed: the thesis's Table 5-2 figure beside ours in its
+  form (best 10-episode test) and in stricter ones — the mean of the last five tests,
+  the best policy's and the final policy's 100-episode held-out tests with Wilson 95 %
+  intervals, the episode at which a test first reached 80 %, how far the run got
+  (``run.json``), how its training episodes ended by eighths (``training.json``), the
+  commits it ran at (``run.json``'s provenance), and a verdict: **meets** when the best
+  policy's held-out success is at most 10 pp below the thesis's figure, otherwise
+  **below**, by how much. Then per cell group (the seeds of one algorithm on one
+  scenario) the IQM and mean of held-out success with stratified-bootstrap 95 %
+  intervals, the same across scenarios, and the probability that h-DDPG beats each
+  baseline (``stats.py``);
+- ``img/report_<scenario>.png``, ``img/report_profile.png`` (performance profiles) and,
+  when cells.toml names an ``[incompetent]`` pair (§5.7), ``img/report_incompetent.png``
+  with its table lines.
 
 Nothing here trains or tests: every number comes from the files, so the table and the
 figures can be checked against them and rebuilt by anyone from a clone.
@@ -35,25 +38,27 @@ import json
 import math
 import os
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+import numpy as np
 
 from hddpg.errors import ConfigError
-from services.evaluator.plots import draw_compound, draw_skills, read_eval_log
-from services.evaluator.stats import wilson_interval
+from services.evaluator import report_figures, stats
+from services.evaluator.plots import read_eval_log
+from services.evaluator.report_figures import LABELS
 
 SCENARIOS = ("ApproachObject", "ApproachTarget", "DoorwayEscape")
 ALGORITHMS = ("dqn", "ddpg", "hddpg")
-LABELS = {"dqn": "DQN (4 fixed skills)", "ddpg": "DDPG (compound reward)", "hddpg": "h-DDPG"}
 FIRST_SUCCESS = 0.8
+MEETS_WITHIN = 0.10  # held-out success at most 10 pp below the thesis's figure meets it
+LAST_TESTS = 5
 INCOMPETENT = "incompetent"  # cells.toml's table naming the §5.7 run and its comparison
-THESIS_EPISODES = 10  # each Table 5-2 figure is one 10-episode test
+BOOTSTRAP_REPS = 2000
+BOOTSTRAP_SEED = 0
+FINAL_FILES = ("heldout-final.json", "heldout-latest.json")  # the newest policy first
 
 # Thesis Table 5-2 (§5.8): best performance over 10 test episodes, random start poses.
 # (reward mean, reward std, success rate)
@@ -72,7 +77,7 @@ THESIS: dict[tuple[str, str], tuple[float, float, float]] = {
 
 @dataclass(frozen=True)
 class RunSummary:
-    """What one published run shows: its best test, when it first passed 80 %, held-out."""
+    """What one run folder shows: its tests, when it first passed 80 %, held-out tests."""
 
     run: str
     algorithm: str
@@ -82,14 +87,22 @@ class RunSummary:
     best: dict[str, Any] | None  # the best compound test (success, then reward)
     first_80: int | None  # global episode of the first test at >= 80 % success
     heldout: dict[str, Any] | None  # heldout-best.json
+    final: dict[str, Any] | None = None  # heldout-final.json, else heldout-latest.json
     starts: list[dict[str, Any]] = field(repr=False, default_factory=list)  # run.json's
     training: dict[str, Any] | None = None  # training.json: training episodes' ends
     compound: list[dict[str, Any]] = field(repr=False, default_factory=list)
     basic: list[dict[str, Any]] = field(repr=False, default_factory=list)
+    settings: dict[str, Any] = field(repr=False, default_factory=dict)  # config but [run]
+    folder: Path = field(repr=False, default_factory=Path)
+
+    def training_parts(self) -> list[dict[str, Any]]:
+        """``training.json``'s eighths of the run ([] when it kept no TensorBoard files)."""
+        parts: list[dict[str, Any]] = (self.training or {}).get("parts", [])
+        return parts
 
 
 def summarise(folder: Path) -> RunSummary:
-    """Read one ``docs/results/<run>/`` folder."""
+    """Read one run folder (published or not)."""
     config_path = folder / "config.toml"
     if not config_path.is_file():
         raise ConfigError(f"report: {config_path} does not exist (publish the run first)")
@@ -99,7 +112,10 @@ def summarise(folder: Path) -> RunSummary:
     basic = [r for r in results if r.get("kind") == "basic"]
     best = max(compound, key=lambda r: (r["success_rate"], r["reward_mean"]), default=None)
     first = next((r for r in compound if r["success_rate"] >= FIRST_SUCCESS), None)
-    heldout_path = folder / "heldout-best.json"
+    final = next((_json_or_none(folder / f) for f in FINAL_FILES if (folder / f).is_file()), None)
+    heldout = _json_or_none(folder / "heldout-best.json")
+    if final is None and heldout is not None and compound and _same_test(heldout, compound[-1]):
+        final = {**heldout, "checkpoint": "latest"}  # the best test was the latest: one policy
     return RunSummary(
         run=folder.name,
         algorithm=config["agent"]["algorithm"],
@@ -108,11 +124,23 @@ def summarise(folder: Path) -> RunSummary:
         episodes=max((r["global_episode"] for r in results), default=0),
         best=best,
         first_80=None if first is None else first["global_episode"],
-        heldout=_json_or_none(heldout_path),
+        heldout=heldout,
+        final=final,
         starts=_starts(folder / "run.json"),
         training=_json_or_none(folder / "training.json"),
         compound=compound,
         basic=basic,
+        settings={k: v for k, v in config.items() if k not in ("run", "zenoh")},
+        folder=folder,
+    )
+
+
+def _same_test(heldout: dict[str, Any], test: dict[str, Any]) -> bool:
+    """Whether the held-out policy is that of ``test`` (the keeper saved both from it)."""
+    policy = heldout.get("policy") or {}
+    return all(
+        policy.get(k) is not None and policy.get(k) == test.get(k)
+        for k in ("global_episode", "weights_version")
     )
 
 
@@ -126,10 +154,27 @@ def _starts(path: Path) -> list[dict[str, Any]]:
     return [s for s in starts if isinstance(s, dict)]
 
 
-def _training_parts(s: RunSummary) -> list[dict[str, Any]]:
-    """``training.json``'s eighths of the run ([] when the run kept no TensorBoard files)."""
-    parts: list[dict[str, Any]] = (s.training or {}).get("parts", [])
-    return parts
+@dataclass
+class Group:
+    """The seeds of one algorithm on one scenario (one Table 5-2 cell); ``variant`` names
+    the settings that set it apart from other groups of the same cell (``--runs``)."""
+
+    algorithm: str
+    scenario: str
+    runs: list[RunSummary]
+    variant: str = ""
+
+    def title(self) -> str:
+        label = LABELS.get(self.algorithm, self.algorithm)
+        return f"{label} [{self.variant}]" if self.variant else label
+
+    def heldout_successes(self, which: str) -> list[float]:
+        """Each seed's held-out success of its ``best`` or ``final`` policy, where tested."""
+        tests = [s.heldout if which == "best" else s.final for s in self.runs]
+        return [float(h["success_rate"]) for h in tests if h is not None]
+
+
+# -- the per-seed cells ------------------------------------------------------------------
 
 
 def wall_clock_s(s: RunSummary) -> tuple[float, bool]:
@@ -162,10 +207,20 @@ def _reached_cell(s: RunSummary) -> str:
     return f"{reached}; {'' if exact else '≥ '}{seconds / 60:.0f} min"
 
 
-def _training_curve(s: RunSummary) -> tuple[list[float], list[float]]:
-    """Training success by eighths of the run, each eighth at its middle episode."""
-    parts = _training_parts(s)
-    return [sum(p["global_episodes"]) / 2 for p in parts], [p["success"] for p in parts]
+def commits_cell(s: RunSummary) -> str:
+    """The commit each start ran at (``run.json``'s ``provenance``; "—" for a start that
+    predates the record), "+dirty" where the work tree had changes, repeats merged."""
+    seen: list[str] = []
+    for start in s.starts:
+        prov = start.get("provenance")
+        prov = prov if isinstance(prov, dict) else {}
+        commit = prov.get("commit")
+        label = "—"
+        if isinstance(commit, str) and commit:
+            label = commit[:7] + ("+dirty" if prov.get("dirty") is True else "")
+        if not seen or seen[-1] != label:
+            seen.append(label)
+    return ", ".join(seen) or "—"
 
 
 def _first_cell(s: RunSummary) -> str:
@@ -173,17 +228,268 @@ def _first_cell(s: RunSummary) -> str:
 
 
 def _training_cell(s: RunSummary) -> str:
-    """Training success (and crashes) in the run's first and last eighth: still learning?"""
-    parts = _training_parts(s)
+    """Training success (and crashes) in the first, best and last eighth of the episodes
+    ``training.json`` covers — named, since a resumed run's may cover only its resumption."""
+    parts = s.training_parts()
     if not parts:
         return "—"
     first, last = parts[0], parts[-1]
     return (
+        f"ep. {first['global_episodes'][0]}–{last['global_episodes'][1]}: "
         f"{100 * first['success']:.0f} → {100 * max(p['success'] for p in parts):.0f} (best) "
         f"→ {100 * last['success']:.0f} %; crash {100 * first['crash']:.0f} → "
         f"{100 * last['crash']:.0f} %"
     )
 
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.0f} %"
+
+
+def _best_cell(s: RunSummary) -> str:
+    if s.best is None:
+        return "no test"
+    b = s.best
+    return (
+        f"{b['reward_mean']:.2f} ± {b['reward_std']:.2f}, {_pct(b['success_rate'])}"
+        f" (ep. {b['global_episode']})"
+    )
+
+
+def last_tests_cell(s: RunSummary, n: int = LAST_TESTS) -> str:
+    """Mean success of the last ``n`` compound tests: where training ended, not its peak."""
+    tests = s.compound[-n:]
+    if not tests:
+        return "no test"
+    rate = float(np.mean([r["success_rate"] for r in tests]))
+    span = f"ep. {tests[0]['global_episode']}–{tests[-1]['global_episode']}"
+    return f"{_pct(rate)} ({span}{'' if len(tests) == n else f', {len(tests)} tests'})"
+
+
+def _policy_name(h: dict[str, Any]) -> str:
+    """Which policy a held-out file tested: the tested policy's episode or the checkpoint."""
+    policy = h.get("policy") or {}
+    if "global_episode" in policy:
+        return f"policy of ep. {policy['global_episode']}"
+    if "checkpoint" in policy:
+        return f"ckpt {policy['checkpoint']}"
+    return "policy unnamed"
+
+
+def _heldout_text(h: dict[str, Any], *, events: bool) -> str:
+    low, high = h["success_wilson95"]
+    text = (
+        f"**{_pct(h['success_rate'])}** [{100 * low:.0f}, {100 * high:.0f}] "
+        f"({_policy_name(h)}, {h['episodes']} episodes)"
+    )
+    if events:
+        ranked = sorted(h["events"].items(), key=lambda kv: -kv[1])
+        kinds = ", ".join(f"{n} {k}" for k, n in ranked)
+        text += (
+            f", {h['reward_mean']:.2f} ± {h['reward_std']:.2f}, "
+            f"{h['steps_mean']:.1f} steps; {kinds}"
+        )
+    return text
+
+
+def _heldout_cell(s: RunSummary) -> str:
+    return "— (not run)" if s.heldout is None else _heldout_text(s.heldout, events=True)
+
+
+def final_cell(s: RunSummary) -> str:
+    """The newest policy held out: ``--checkpoint final`` (the learner's last checkpoint)
+    where run, else the latest test's policy; "— (not run)" where neither was."""
+    if s.final is None:
+        return "— (not run)"
+    which = "final checkpoint" if s.final.get("checkpoint") == "final" else "latest tested"
+    if s.heldout is not None and s.final.get("policy") == s.heldout.get("policy"):
+        which += " (= the best)"
+    return f"{which}: {_heldout_text(s.final, events=False)}"
+
+
+def verdict(ours: float, thesis_success: float) -> str:
+    """ "meets" when our held-out success is at most ``MEETS_WITHIN`` below the thesis's
+    figure (or above it), "below" otherwise. Compared in whole percentage points, so
+    70 % against the thesis's 80 % meets (0.8 - 0.1 is 0.7000000000000001 in floats)."""
+    gap = round(100 * ours) - round(100 * thesis_success)
+    return "meets" if gap >= -round(100 * MEETS_WITHIN) else "below"
+
+
+def _verdict_cell(ours: float | None, thesis_success: float) -> str:
+    if ours is None:
+        return "no held-out test"
+    gap = round(100 * ours) - round(100 * thesis_success)
+    return f"**{verdict(ours, thesis_success)}** ({gap:+d} pp)"
+
+
+# -- tables ------------------------------------------------------------------------------
+
+
+def _thesis_cell(algorithm: str, scenario: str) -> tuple[str, float | None]:
+    if (algorithm, scenario) not in THESIS:
+        return "—", None
+    mean, std, success = THESIS[(algorithm, scenario)]
+    return f"{mean:.2f} ± {std:.2f}, {_pct(success)}", success
+
+
+def table_markdown(groups: Sequence[Group], *, empty_cells: bool) -> str:
+    """One row per seed, thesis beside ours; with ``empty_cells``, cells without runs
+    are listed as such, not dropped."""
+    lines = [
+        "| scenario | algorithm | thesis (best 10-ep test) | run (seed) | commit(s) | "
+        "episodes reached; wall-clock | ours: best 10-ep test | mean of the last 5 tests | "
+        "first test ≥ 80 % | held-out, best policy (Wilson 95 %) | held-out, final policy | "
+        "training success, first → best → last eighth | vs thesis (best policy held out) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    have = {(g.algorithm, g.scenario) for g in groups}
+    empty = [Group(a, sc, []) for sc in SCENARIOS for a in ALGORITHMS if (a, sc) not in have]
+    for g in _ordered([*groups, *(empty if empty_cells else [])]):
+        thesis, success = _thesis_cell(g.algorithm, g.scenario)
+        if not g.runs:
+            lines.append(f"| {g.scenario} | {g.title()} | {thesis} | not run yet |" + " |" * 9)
+        for s in g.runs:
+            held = None if s.heldout is None else float(s.heldout["success_rate"])
+            judged = "—" if success is None else _verdict_cell(held, success)
+            lines.append(
+                f"| {g.scenario} | {g.title()} | {thesis} | {s.run} ({s.seed}) | "
+                f"{commits_cell(s)} | {_reached_cell(s)} | {_best_cell(s)} | "
+                f"{last_tests_cell(s)} | {_first_cell(s)} | {_heldout_cell(s)} | "
+                f"{final_cell(s)} | {_training_cell(s)} | {judged} |"
+            )
+    every = [s for g in groups for s in g.runs]
+    hours = sum(wall_clock_s(s)[0] for s in every) / 3600
+    lines.append(
+        f"\nCompute: {len(every)} runs, {hours:.1f} h of wall-clock in all (the sum of each "
+        "run's starts in its run.json).\n"
+    )
+    return "\n".join(lines)
+
+
+def _ordered(groups: Sequence[Group]) -> list[Group]:
+    """Scenario by scenario, DQN, DDPG, h-DDPG, then any other algorithm."""
+    order = {a: i for i, a in enumerate(ALGORITHMS)}
+    scen = {sc: i for i, sc in enumerate(SCENARIOS)}
+    return sorted(
+        groups,
+        key=lambda g: (scen.get(g.scenario, 99), g.scenario, order.get(g.algorithm, 99), g.variant),
+    )
+
+
+def _interval_text(scores: list[float], aggregate: Any) -> str:
+    """``aggregate`` of the seeds' scores with its stratified-bootstrap 95 % interval."""
+    if len(scores) == 1:
+        return f"{_pct(scores[0])} (1 seed: no interval)"
+    point, lo, hi = stats.aggregate_ci(
+        scores, aggregate, np.random.default_rng(BOOTSTRAP_SEED), reps=BOOTSTRAP_REPS
+    )
+    return f"{_pct(point)} [{100 * lo:.0f}, {100 * hi:.0f}]"
+
+
+def _final_aggregate(g: Group) -> str:
+    finals = g.heldout_successes("final")
+    if len(finals) < len(g.runs):
+        return f"— ({len(finals)} of {len(g.runs)} seeds held out)"
+    return f"{_interval_text(finals, stats.iqm)}; mean {_interval_text(finals, stats.mean)}"
+
+
+def aggregate_markdown(groups: Sequence[Group]) -> str:
+    """Per cell group, then per algorithm across scenarios: IQM and mean of held-out
+    success with stratified-bootstrap intervals, and P(h-DDPG > each baseline)."""
+    lines = [
+        "\nSeeds aggregated (Agarwal et al. 2021; services/evaluator/stats.py): interquartile "
+        "mean (IQM) and mean of held-out success across a cell's seeds, with percentile 95 % "
+        f"intervals from {BOOTSTRAP_REPS} stratified bootstrap resamples (seeds drawn with "
+        f"replacement within each scenario; numpy Generator seed {BOOTSTRAP_SEED}). With "
+        "fewer than four seeds the IQM cuts nothing and equals the mean. Verdict: the IQM "
+        "of the best policies' held-out success against the thesis's figure, by the rule "
+        "above.\n",
+        "| scenario | algorithm | seeds | held-out best policy, per seed | IQM [95 %] | "
+        "mean [95 %] | held-out final policy: IQM; mean | vs thesis (IQM) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for g in _ordered(groups):
+        best = g.heldout_successes("best")
+        _, success = _thesis_cell(g.algorithm, g.scenario)
+        seeds = " / ".join("—" if s.heldout is None else _pct(s.heldout["success_rate"])
+                           for s in g.runs)  # fmt: skip
+        if best:
+            iqm_text, mean_text = _interval_text(best, stats.iqm), _interval_text(best, stats.mean)
+            judged = "—" if success is None else _verdict_cell(stats.iqm(best), success)
+        else:
+            iqm_text = mean_text = judged = "— (no held-out test)"
+        lines.append(
+            f"| {g.scenario} | {g.title()} | {len(g.runs)} | {seeds} | {iqm_text} | "
+            f"{mean_text} | {_final_aggregate(g)} | {judged} |"
+        )
+    return "\n".join(lines) + "\n" + _across_markdown(groups)
+
+
+def _across_markdown(groups: Sequence[Group]) -> str:
+    """Each algorithm over every scenario it has, and P(h-DDPG > baseline) per scenario
+    both have, averaged; resampled within each scenario."""
+    by_label: dict[str, dict[str, list[float]]] = {}
+    for g in _ordered(groups):
+        if scores := g.heldout_successes("best"):
+            by_label.setdefault(g.title(), {})[g.scenario] = scores
+    lines = []
+    for label, tasks in by_label.items():
+        if len(tasks) < 2:
+            continue
+        rng = np.random.default_rng(BOOTSTRAP_SEED)
+        point, lo, hi = stats.aggregate_ci(list(tasks.values()), stats.iqm, rng, BOOTSTRAP_REPS)
+        n = sum(len(v) for v in tasks.values())
+        spread = (
+            " (1 seed per scenario: no interval)"
+            if n == len(tasks)
+            else f" [{100 * lo:.0f}, {100 * hi:.0f}]"
+        )
+        lines.append(
+            f"- {label}, {len(tasks)} scenarios, {n} seeds: IQM of held-out success "
+            f"{_pct(point)}{spread}"
+        )
+    hddpg = [label for label in by_label if label.startswith(LABELS["hddpg"])]
+    for ours in hddpg:
+        for other in (label for label in by_label if label not in hddpg):
+            common = [sc for sc in by_label[ours] if sc in by_label[other]]
+            if not common:
+                continue
+            x = [by_label[ours][sc] for sc in common]
+            y = [by_label[other][sc] for sc in common]
+            rng = np.random.default_rng(BOOTSTRAP_SEED)
+            p, lo, hi = stats.probability_of_improvement_ci(x, y, rng, BOOTSTRAP_REPS)
+            thin = [label for label, v in ((ours, x), (other, y)) if all(len(t) == 1 for t in v)]
+            caveat = f" ({' and '.join(thin)}: 1 seed per scenario, spread unmeasured)" * bool(thin)
+            lines.append(
+                f"- P({ours} > {other}) on held-out success, over {len(common)} "
+                f"scenario{'s' if len(common) > 1 else ''}: **{p:.2f}** [{lo:.2f}, {hi:.2f}]"
+                f"{caveat}"
+            )
+    if not lines:
+        return ""
+    return "\nAcross scenarios (best policies held out):\n\n" + "\n".join(lines) + "\n"
+
+
+def incompetent_markdown(runs: tuple[RunSummary, RunSummary]) -> str:
+    """One line per run of the §5.7 comparison: best test, first ≥ 80 %, held out."""
+    lines = [
+        "\n§5.7, the incompetent actor (Fig 5.6/5.7), against the same seed without it:\n",
+        "| run (seed) | actors | episodes reached; wall-clock | best 10-ep test | "
+        "mean of the last 5 tests | first test ≥ 80 % | held-out, best policy | "
+        "held-out, final policy | training success |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in runs:
+        actors = len(s.basic[-1]["actor_reward_per_action"]) if s.basic else "?"
+        lines.append(
+            f"| {s.run} ({s.seed}) | {actors} | {_reached_cell(s)} | {_best_cell(s)} "
+            f"| {last_tests_cell(s)} | {_first_cell(s)} "
+            f"| {_heldout_cell(s)} | {final_cell(s)} | {_training_cell(s)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+# -- which runs ----------------------------------------------------------------------------
 
 Cells = dict[tuple[str, str], list[str]]
 
@@ -219,233 +525,144 @@ def _incompetent_pair(table: Any, path: Path) -> tuple[str, str] | None:
     return pair[0], pair[1]
 
 
-def verdict(ours: tuple[float, float], thesis_success: float) -> str:
-    """Ours within, above or below the thesis: the thesis's success comes from one
-    10-episode test, so it carries its own Wilson 95 % interval (10/10 → 72–100 %);
-    ``ours`` is our interval. Overlapping intervals are "within"."""
-    low, high = wilson_interval(round(thesis_success * THESIS_EPISODES), THESIS_EPISODES)
-    if ours[1] < low:
-        return "below"
-    return "above" if ours[0] > high else "within"
-
-
-def _pct(x: float) -> str:
-    return f"{100 * x:.0f} %"
-
-
-def _best_cell(s: RunSummary) -> str:
-    if s.best is None:
-        return "no test"
-    b = s.best
-    return (
-        f"{b['reward_mean']:.2f} ± {b['reward_std']:.2f}, {_pct(b['success_rate'])}"
-        f" (ep. {b['global_episode']})"
-    )
-
-
-def _heldout_cell(s: RunSummary) -> str:
-    h = s.heldout
-    if h is None:
-        return "not run"
-    low, high = h["success_wilson95"]
-    events = ", ".join(f"{n} {k}" for k, n in sorted(h["events"].items(), key=lambda kv: -kv[1]))
-    return (
-        f"**{_pct(h['success_rate'])}** [{100 * low:.0f}, {100 * high:.0f}], "
-        f"{h['reward_mean']:.2f} ± {h['reward_std']:.2f}, {h['steps_mean']:.1f} steps; {events}"
-    )
-
-
-def table_markdown(summaries: dict[tuple[str, str], list[RunSummary]]) -> str:
-    """Table 5-2, thesis beside ours, one row per seed; cells without runs say so."""
-    lines = [
-        "| scenario | algorithm | thesis (best 10-ep test) | run (seed) | episodes reached; "
-        "wall-clock | "
-        "ours: best 10-ep test | first test ≥ 80 % | ours: held-out, best policy "
-        "(100 episodes, Wilson 95 %) | training success, first → best → last eighth | "
-        "vs thesis |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for scenario in SCENARIOS:
-        for algorithm in ALGORITHMS:
-            mean, std, success = THESIS[(algorithm, scenario)]
-            thesis = f"{mean:.2f} ± {std:.2f}, {_pct(success)}"
-            runs = summaries.get((algorithm, scenario), [])
-            if not runs:
-                lines.append(
-                    f"| {scenario} | {LABELS[algorithm]} | {thesis} | not run yet | | | | | | |"
-                )
-                continue
-            for s in runs:
-                h = s.heldout
-                if h is not None:
-                    ours = tuple(h["success_wilson95"])
-                else:  # no held-out test: the best 10-episode test's own interval
-                    k = round((s.best or {}).get("success_rate", 0.0) * THESIS_EPISODES)
-                    ours = wilson_interval(k, THESIS_EPISODES)
-                lines.append(
-                    f"| {scenario} | {LABELS[algorithm]} | {thesis} | {s.run} ({s.seed}) | "
-                    f"{_reached_cell(s)} | {_best_cell(s)} | {_first_cell(s)} | "
-                    f"{_heldout_cell(s)} | {_training_cell(s)} | {verdict(ours, success)} |"
-                )
-    every = [s for runs in summaries.values() for s in runs]
-    hours = sum(wall_clock_s(s)[0] for s in every) / 3600
-    lines.append(
-        f"\nCompute: {len(every)} runs, {hours:.1f} h of wall-clock in all (the sum of each "
-        "run's starts in its run.json; the machine is in docs/REPRODUCTION.md § 4).\n"
-    )
-    return "\n".join(lines)
-
-
-_COLOURS = {"dqn": "tab:orange", "ddpg": "tab:red", "hddpg": "tab:green"}
-_DASHES = ("-", "--", ":", "-.")
-
-
-def plot_scenario(scenario: str, runs: list[RunSummary], out: Path) -> Path | None:
-    """Comparison (success vs episode, every algorithm and seed), h-DDPG's skills
-    (Fig 5.3) and its compound bars with reward ± std (Fig 5.5), one seed per column."""
-    if not runs:
-        return None
-    hddpg = [s for s in runs if s.algorithm == "hddpg"]
-    cols = max(1, len(hddpg))
-    fig = plt.figure(figsize=(max(8.0, 4.4 * cols), 13.5))
-    grid = fig.add_gridspec(4, cols)
-    compare, training = fig.add_subplot(grid[0, :]), fig.add_subplot(grid[1, :])
-    seen: dict[str, int] = {}
-    for s in runs:
-        nth = seen[s.algorithm] = seen.get(s.algorithm, -1) + 1
-        style = {"color": _COLOURS[s.algorithm], "linestyle": _DASHES[nth % len(_DASHES)],
-                 "label": f"{LABELS[s.algorithm]}: {s.run} (seed {s.seed})"}  # fmt: skip
-        x = [r["global_episode"] for r in s.compound]
-        compare.plot(x, [r["success_rate"] for r in s.compound], marker="o", ms=3, lw=1.2,
-                     alpha=0.85, **style)  # fmt: skip
-        middles, successes = _training_curve(s)
-        if middles:
-            training.plot(middles, successes, marker="s", ms=4, lw=1.5, **style)
-    labels = {compare: "compound success (10-episode tests)",
-              training: "training episodes ending in success\n(by eighths of the run)"}  # fmt: skip
-    for ax, what in labels.items():
-        ax.set_ylim(-0.03, 1.03)
-        ax.set_ylabel(what, fontsize=9)
-        ax.grid(alpha=0.3)
-    compare.set_title(f"{scenario}: every algorithm and seed", fontsize=10)
-    compare.legend(fontsize=7, loc="upper left")
-    training.set_xlabel("global training episode")
-    for col, s in enumerate(hddpg):
-        skills, compound = fig.add_subplot(grid[2, col]), fig.add_subplot(grid[3, col])
-        if s.basic:
-            draw_skills(skills, s.basic, legend_columns=2)
-            skills.set_ylim(-0.03, 1.05)
-        skills.set_title(f"{s.run}: h-DDPG skills (Fig 5.3)", fontsize=9)
-        if s.compound:
-            draw_compound(compound, s.compound)
-        compound.set_title(f"{s.run}: compound (Fig 5.5)", fontsize=9)
-        compound.set_xlabel("global training episode")
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=90)
-    plt.close(fig)
-    return out
-
-
-def incompetent_markdown(runs: tuple[RunSummary, RunSummary]) -> str:
-    """One line per run of the §5.7 comparison: best test, first ≥ 80 %, held out."""
-    lines = [
-        "\n§5.7, the incompetent actor (Fig 5.6/5.7), against the same seed without it:\n",
-        "| run (seed) | actors | episodes reached; wall-clock | best 10-ep test | "
-        "first test ≥ 80 % | held-out, best policy | training success |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for s in runs:
-        actors = len(s.basic[-1]["actor_reward_per_action"]) if s.basic else "?"
-        lines.append(
-            f"| {s.run} ({s.seed}) | {actors} | {_reached_cell(s)} | {_best_cell(s)} "
-            f"| {_first_cell(s)} "
-            f"| {_heldout_cell(s)} | {_training_cell(s)} |"
-        )
-    return "\n".join(lines) + "\n"
-
-
-def plot_incompetent(runs: tuple[RunSummary, RunSummary], out: Path) -> Path:
-    """§5.7: each run's skills (Fig 5.6: the competent ones unaffected) and both runs'
-    compound success, tests and training eighths (Fig 5.7: the meta critic unaffected)."""
-    fig, axes = plt.subplots(3, 1, figsize=(9.0, 11.0))
-    for ax, s in zip(axes[:2], runs, strict=True):
-        if s.basic:
-            draw_skills(ax, s.basic, legend_columns=3)
-            ax.set_ylim(-0.03, 1.05)
-        ax.set_title(f"{s.run}: skills, reward per action (Fig 5.6)", fontsize=9)
-    compare = axes[2]
-    for s, colour in zip(runs, ("tab:purple", "tab:green"), strict=True):
-        x = [r["global_episode"] for r in s.compound]
-        compare.plot(x, [r["success_rate"] for r in s.compound], color=colour, marker="o",
-                     ms=3, lw=1.0, alpha=0.7, label=f"{s.run}: 10-episode tests")  # fmt: skip
-        middles, successes = _training_curve(s)
-        if middles:
-            compare.plot(middles, successes, color=colour, marker="s", lw=2.0,
-                         linestyle="--", label=f"{s.run}: training, by eighths")  # fmt: skip
-    compare.set_ylim(-0.03, 1.03)
-    compare.set_ylabel("compound success")
-    compare.set_xlabel("global training episode")
-    compare.set_title("compound task with and without the incompetent actor (Fig 5.7)", fontsize=9)
-    compare.grid(alpha=0.3)
-    compare.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=90)
-    plt.close(fig)
-    return out
-
-
-def build(results: Path, cells_path: Path, out: Path) -> list[Path]:
-    """Write the table and every scenario figure; the paths written."""
-    cells, pair = read_cells(cells_path)
-    summaries: dict[tuple[str, str], list[RunSummary]] = {}
-    for key, run_ids in cells.items():
-        summaries[key] = [summarise(results / run) for run in run_ids]
-        for s in summaries[key]:
-            if (s.algorithm, s.scenario) != key:
+def groups_from_cells(results: Path, cells: Cells, cells_path: Path) -> list[Group]:
+    """cells.toml's cells, each run checked to be the cell's algorithm and scenario."""
+    groups = []
+    for (algorithm, scenario), run_ids in cells.items():
+        runs = [summarise(results / run) for run in run_ids]
+        for s in runs:
+            if (s.algorithm, s.scenario) != (algorithm, scenario):
                 raise ConfigError(
-                    f"{cells_path}: {s.run} is {s.algorithm} on {s.scenario}, listed as {key}"
+                    f"{cells_path}: {s.run} is {s.algorithm} on {s.scenario}, "
+                    f"listed as {(algorithm, scenario)}"
                 )
-    written = []
-    table = out / "TABLE_5_2.md"
+        groups.append(Group(algorithm, scenario, runs))
+    return groups
+
+
+def _flat(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def groups_from_runs(folders: Sequence[Path]) -> list[Group]:
+    """Any runs grouped by algorithm, scenario and settings (config but ``[run]``); where
+    one cell has several groups, each is named by the settings in which they differ."""
+    runs = [summarise(f) for f in folders]
+    for s in runs:
+        if s.scenario not in SCENARIOS:
+            raise ConfigError(f"report: {s.run} is {s.algorithm} on {s.scenario}, "
+                              "not a compound scenario of Table 5-2")  # fmt: skip
+    keyed: dict[tuple[str, str, str], list[RunSummary]] = {}
+    for s in runs:
+        key = json.dumps(_flat(s.settings), sort_keys=True, default=str)
+        keyed.setdefault((s.algorithm, s.scenario, key), []).append(s)
+    groups = []
+    for (algorithm, scenario, key), members in keyed.items():
+        siblings = [json.loads(k) for (a, sc, k) in keyed if (a, sc) == (algorithm, scenario)]
+        mine = json.loads(key)
+        differ = sorted(
+            k for k in set().union(*siblings) if len({json.dumps(s.get(k)) for s in siblings}) > 1
+        )
+        variant = ", ".join(f"{k}={json.dumps(mine.get(k))}" for k in differ if k in mine)
+        if differ and not variant:
+            variant = "defaults"
+        groups.append(Group(algorithm, scenario, members, variant))
+    return groups
+
+
+def _resolve(results: Path, names: Sequence[str]) -> list[Path]:
+    """Each ``--runs`` entry: a folder under RESULTS, or a path to a run folder."""
+    out = []
+    for name in names:
+        under, path = results / name, Path(name)
+        out.append(under if under.is_dir() else path)
+    return out
+
+
+# -- writing --------------------------------------------------------------------------------
+
+
+def build(
+    results: Path, cells_path: Path | None, out: Path, runs: Sequence[str] = ()
+) -> list[Path]:
+    """Write the table and every figure under ``out``; the paths written. ``runs``:
+    report on those runs, grouped by configuration, instead of cells.toml's cells."""
+    pair = None
+    if runs:
+        groups = groups_from_runs(_resolve(results, runs))
+    else:
+        if cells_path is None:
+            raise ConfigError("report: give --runs or a cells.toml")
+        cells, pair = read_cells(cells_path)
+        groups = groups_from_cells(results, cells, cells_path)
     out.mkdir(parents=True, exist_ok=True)
     pictures = [
         f"- {s.run}: [{s.algorithm}, {s.scenario}, seed {s.seed}]"
-        f"({os.path.relpath(results / s.run / 'heldout-best.png', out)})"
-        for runs in summaries.values()
-        for s in runs
-        if (results / s.run / "heldout-best.png").is_file()
+        f"({os.path.relpath(s.folder / 'heldout-best.png', out)})"
+        for g in _ordered(groups)
+        for s in g.runs
+        if (s.folder / "heldout-best.png").is_file()
     ]
     incompetent = (
         None if pair is None else (summarise(results / pair[0]), summarise(results / pair[1]))
     )
+    source = ", ".join(runs) if runs else str(results)
+    table = out / "TABLE_5_2.md"
     table.write_text(
-        "<!-- written by `hddpg report` from docs/results; do not edit by hand -->\n\n"
-        + table_markdown(summaries)
+        f"<!-- written by `hddpg report` from {source}; do not edit by hand -->\n\n"
+        + table_markdown(groups, empty_cells=not runs)
+        + aggregate_markdown(groups)
         + (incompetent_markdown(incompetent) if incompetent else "")
         + ("\nTrajectories of each run's best policy (held-out starts):\n\n" if pictures else "")
         + "".join(line + "\n" for line in pictures)
     )
-    written.append(table)
+    written = [table]
+    img = out / "img"
     if incompetent is not None:
-        written.append(plot_incompetent(incompetent, out / "img" / "report_incompetent.png"))
+        written.append(
+            report_figures.save(
+                report_figures.incompetent_figure(incompetent), img / "report_incompetent.png"
+            )
+        )
     for scenario in SCENARIOS:
-        runs = [s for a in ALGORITHMS for s in summaries.get((a, scenario), [])]
-        png = plot_scenario(scenario, runs, out / "img" / f"report_{scenario}.png")
-        if png is not None:
-            written.append(png)
+        members = [s for g in _ordered(groups) if g.scenario == scenario for s in g.runs]
+        fig = report_figures.scenario_figure(scenario, members)
+        if fig is not None:
+            written.append(report_figures.save(fig, img / f"report_{scenario}.png"))
+    profile = report_figures.profile_figure(_ordered(groups))
+    if profile is not None:
+        written.append(report_figures.save(profile, img / "report_profile.png"))
     return written
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="hddpg report", description=__doc__.split("\n\n")[0])
-    p.add_argument("results", nargs="?", type=Path, default=Path("docs/results"))
+    p.add_argument(
+        "results", nargs="?", type=Path, default=None,
+        help="the run folders' folder (default: docs/results, or runs with --runs)",
+    )  # fmt: skip
     p.add_argument("--cells", type=Path, default=None, help="default: RESULTS/cells.toml")
-    p.add_argument("--out", type=Path, default=Path("docs"))
+    p.add_argument(
+        "--runs", nargs="+", default=(), metavar="RUN",
+        help="report on these runs (ids under RESULTS, or paths), grouped by configuration",
+    )  # fmt: skip
+    p.add_argument(
+        "--out", type=Path, default=Path("report"),
+        help="where TABLE_5_2.md and img/ go (default: report/; `--out docs` for the repo's)",
+    )  # fmt: skip
     args = p.parse_args(argv)
-    if not args.results.is_dir():
-        raise ConfigError(f"report: {args.results} is not a folder")
-    for path in build(args.results, args.cells or args.results / "cells.toml", args.out):
+    results = args.results or Path("runs" if args.runs else "docs/results")
+    if not results.is_dir():
+        raise ConfigError(f"report: {results} is not a folder")
+    if args.runs and args.cells:
+        raise ConfigError("report: --runs and --cells are two ways to choose runs; give one")
+    cells = None if args.runs else (args.cells or results / "cells.toml")
+    for path in build(results, cells, args.out, args.runs):
         print(path)
     return 0
