@@ -1,16 +1,16 @@
 """Table 5-2 and its figures, regenerated from run folders.
 
     hddpg report [RESULTS] [--cells RESULTS/cells.toml] [--out report]
-    hddpg report [RUNS_DIR] --runs RUN [RUN ...] [--out report]
+    hddpg report [RUNS_DIR] --runs RUN [RUN ...] [--by config|cell] [--out report]
 
 The first form reads the published run folders (``python -m services.evaluator.publish``
 writes them: ``config.toml``, ``run.json``, ``eval.jsonl``, ``heldout-*.json``,
 ``training.json``) that ``cells.toml`` lists as each cell's seeds (A/B runs and runs of
 superseded defaults are published too, but are not cells). The second takes any runs —
 run ids under RUNS_DIR (default ``runs``) or folder paths — and groups them by algorithm,
-scenario and configuration (every setting but ``[run]``'s), so a user's own seeds need
-no cells.toml. Both write, under ``--out`` (default ``report/``, never docs/ unless
-asked):
+scenario and configuration (every setting but ``[run]``'s; ``--by cell``: algorithm and
+scenario only), so a user's own seeds need no cells.toml. Both write, under ``--out``
+(default ``report/``, never docs/ unless asked):
 
 - ``TABLE_5_2.md``: one row per seed: the thesis's Table 5-2 figure beside ours in its
   form (best 10-episode test) and in stricter ones — the mean of the last five tests,
@@ -336,6 +336,12 @@ def table_markdown(groups: Sequence[Group], *, empty_cells: bool) -> str:
     """One row per seed, thesis beside ours; with ``empty_cells``, cells without runs
     are listed as such, not dropped."""
     lines = [
+        "Verdict: **meets** when the best policy's held-out success is at most "
+        f"{round(100 * MEETS_WITHIN)} pp below the thesis's figure (or above it), otherwise "
+        "**below**; the gap in percentage points beside it, the Wilson intervals in the "
+        "held-out columns. The final policy is the learner's last checkpoint where "
+        '`hddpg eval --checkpoint final` ran, else the latest test\'s policy; "— (not run)" '
+        "where neither was held out.\n",
         "| scenario | algorithm | thesis (best 10-ep test) | run (seed) | commit(s) | "
         "episodes reached; wall-clock | ours: best 10-ep test | mean of the last 5 tests | "
         "first test ≥ 80 % | held-out, best policy (Wilson 95 %) | held-out, final policy | "
@@ -550,9 +556,12 @@ def _flat(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def groups_from_runs(folders: Sequence[Path]) -> list[Group]:
+def groups_from_runs(folders: Sequence[Path], *, by_settings: bool = True) -> list[Group]:
     """Any runs grouped by algorithm, scenario and settings (config but ``[run]``); where
-    one cell has several groups, each is named by the settings in which they differ."""
+    one cell has several groups, each is named by the settings in which they differ.
+    Settings are the config file's text, not the defaults a commit resolved them to: a
+    run that set a default explicitly groups apart (``by_settings=False``: by algorithm
+    and scenario only)."""
     runs = [summarise(f) for f in folders]
     for s in runs:
         if s.scenario not in SCENARIOS:
@@ -560,7 +569,7 @@ def groups_from_runs(folders: Sequence[Path]) -> list[Group]:
                               "not a compound scenario of Table 5-2")  # fmt: skip
     keyed: dict[tuple[str, str, str], list[RunSummary]] = {}
     for s in runs:
-        key = json.dumps(_flat(s.settings), sort_keys=True, default=str)
+        key = json.dumps(_flat(s.settings) if by_settings else {}, sort_keys=True, default=str)
         keyed.setdefault((s.algorithm, s.scenario, key), []).append(s)
     groups = []
     for (algorithm, scenario, key), members in keyed.items():
@@ -589,13 +598,18 @@ def _resolve(results: Path, names: Sequence[str]) -> list[Path]:
 
 
 def build(
-    results: Path, cells_path: Path | None, out: Path, runs: Sequence[str] = ()
+    results: Path,
+    cells_path: Path | None,
+    out: Path,
+    runs: Sequence[str] = (),
+    *,
+    by_settings: bool = True,
 ) -> list[Path]:
     """Write the table and every figure under ``out``; the paths written. ``runs``:
     report on those runs, grouped by configuration, instead of cells.toml's cells."""
     pair = None
     if runs:
-        groups = groups_from_runs(_resolve(results, runs))
+        groups = groups_from_runs(_resolve(results, runs), by_settings=by_settings)
     else:
         if cells_path is None:
             raise ConfigError("report: give --runs or a cells.toml")
@@ -653,6 +667,10 @@ def main(argv: list[str] | None = None) -> int:
         help="report on these runs (ids under RESULTS, or paths), grouped by configuration",
     )  # fmt: skip
     p.add_argument(
+        "--by", choices=("config", "cell"), default="config",
+        help="--runs grouped by algorithm, scenario and config settings, or by cell only",
+    )  # fmt: skip
+    p.add_argument(
         "--out", type=Path, default=Path("report"),
         help="where TABLE_5_2.md and img/ go (default: report/; `--out docs` for the repo's)",
     )  # fmt: skip
@@ -663,6 +681,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.runs and args.cells:
         raise ConfigError("report: --runs and --cells are two ways to choose runs; give one")
     cells = None if args.runs else (args.cells or results / "cells.toml")
-    for path in build(results, cells, args.out, args.runs):
+    for path in build(results, cells, args.out, args.runs, by_settings=args.by == "config"):
         print(path)
     return 0

@@ -260,6 +260,10 @@ def test_runs_are_grouped_by_configuration_without_a_cell_list(tmp_path: Path) -
     assert "| ApproachObject | h-DDPG [agent.meta_lr=0.0005] | 2 | 90 % / 90 % | 90 % [90, 90]" in (
         table
     )
+    # --by cell: one group per algorithm and scenario, whatever the settings
+    table = table_of(runs, tmp_path, "--by", "cell", "--runs", "base-0", "base-1", "lr-0", "lr-1")
+    assert row_of(table, "lr-0")[COLUMNS["algorithm"]] == "h-DDPG"
+    assert "| ApproachObject | h-DDPG | 4 | 60 % / 70 % / 90 % / 90 % | " in table
 
 
 def test_a_bare_report_writes_outside_docs(
