@@ -92,6 +92,12 @@ def _up(argv: list[str] | None) -> int:
     return main(argv)
 
 
+def _sweep(argv: list[str] | None) -> int:
+    from services.sweep import main
+
+    return main(argv)
+
+
 def _watch(argv: list[str] | None) -> int:
     from services.watch import main
 
@@ -143,6 +149,7 @@ COMMANDS: dict[str, Command] = {
     "runs": Command(_runs, "runs at a glance: status, episodes, best test, checkpoint, age"),
     "board": Command(_board, "TensorBoard (this machine only) on the runs folder or on some runs"),
     "up": Command(_up, "run an experiment: router, learner, simulators, evaluator, live view"),
+    "sweep": Command(_sweep, "run one arm once per seed, N at a time, resumable; then report it"),
     "watch": Command(_watch, "print a run's metrics and evaluation results as they arrive"),
     "learner": Command(_learner, "start the learner service of a run"),
     "sim": Command(_sim, "start one simulator of a run"),
