@@ -5,7 +5,8 @@ eval`` chooses it) in the run's own scenario, without exploration, for ``--episo
 episodes, exactly as the evaluator's tests drive it (``testing.run_episode``), and
 writes into ``--out`` (default ``runs/<run>/play-<checkpoint>/``):
 
-- ``play.mp4`` (opencv, ``mp4v``, real time: one frame per 0.5 s control step): per
+- ``play.mp4`` (H.264, ``yuv420p``, ``+faststart``: it plays in a browser;
+  ``services.evaluator.video``; real time: one frame per 0.5 s control step): per
   frame the simulator's top view (320 × 320) beside the robot's camera (its 64 × 64
   greyscale frame, the newest of the stack, scaled up; for an image-free experiment the
   same camera is rendered for the film only — the policy never sees it), above a line
@@ -31,17 +32,14 @@ from typing import Any
 import cv2
 import numpy as np
 
-from hddpg.errors import ConfigError, HddpgError
+from hddpg.errors import ConfigError
+from services.evaluator.video import H264Writer
 from services.runs import RunFolder
 
 PANE_PX = 320
 """Height and width of each picture (the top view's own size)."""
 TEXT_PX = 44
 FONT = cv2.FONT_HERSHEY_SIMPLEX
-
-
-class VideoError(HddpgError):
-    """opencv could not write the video."""
 
 
 class ChoiceRecorder:
@@ -116,9 +114,7 @@ class Film:
     ) -> None:
         self.path = path
         self.size = (2 * PANE_PX, PANE_PX + TEXT_PX)  # (width, height)
-        self.writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, self.size)
-        if not self.writer.isOpened():
-            raise VideoError(f"play: opencv cannot write {path} with the mp4v codec")
+        self.writer = H264Writer(path, fps, self.size)
         self.actor_names, self.episodes, self.title = actor_names, episodes, title
         self.episode, self.step, self.total, self.frames = 0, 0, 0.0, 0
         self.actors: Counter[str] = Counter()
@@ -164,7 +160,7 @@ class Film:
         self.frames += 1
 
     def close(self) -> None:
-        self.writer.release()
+        self.writer.close()
 
 
 def _text(
@@ -217,8 +213,10 @@ def play(
             )
             trajectories.append({"poses": np.asarray(poses), "event": ep.event})
     finally:
-        film.close()
-        filmed.close()
+        try:
+            film.close()
+        finally:
+            filmed.close()
     png = out / "trajectories.png"
     trajectories_figure(exp, trajectories, f"{title}: {episodes} episodes", png)
     return {

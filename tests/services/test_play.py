@@ -1,6 +1,7 @@
 """``hddpg play``'s film (services/evaluator/play.py) of a camera experiment, frame by
-frame: the top view beside what the robot's camera saw, one frame per step. A real run's
-saved policy filmed by the command: tests/e2e/test_follow_and_replay.py."""
+frame: H.264 that browsers play, the top view beside what the robot's camera saw, one
+frame per step. A real run's saved policy filmed by the command:
+tests/e2e/test_follow_and_replay.py."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from agents.common.weights import export_weights
 from agents.registry import algorithm
 from services.config import load_experiment
 from services.evaluator.play import PANE_PX, play
+from services.evaluator.video import VideoInfo, probe
 from services.runtime import derive_seed
 from services.sim.registry import make_env
 
@@ -22,12 +24,16 @@ def test_a_camera_policy_is_filmed_top_view_beside_its_camera_frame_per_step(tmp
     )
     summary = play(exp, export_weights(policy.network), 1, tmp_path, title="t")
 
+    # H.264 in yuv420p with its index first (a browser plays it), decoded back by ffmpeg
+    steps = summary["episodes"][0]["steps"]
+    assert probe(tmp_path / "play.mp4") == VideoInfo("h264", "yuv420p", steps + 1)
+    data = (tmp_path / "play.mp4").read_bytes()
+    assert 0 < data.find(b"moov") < data.find(b"mdat")  # +faststart
     video = cv2.VideoCapture(summary["video"])
     frames = []
     while (got := video.read())[0]:
         frames.append(got[1])
     video.release()
-    steps = summary["episodes"][0]["steps"]
     assert 1 <= steps <= 3 and len(frames) == steps + 1 == summary["frames"]
 
     # the first frame is the episode's start: the arena from above | the camera's frame
