@@ -1,4 +1,4 @@
-"""``hddpg runs [DIR]``: the runs of a runs folder at a glance.
+"""``hddpg runs [--runs-dir DIR]``: the runs of a runs folder at a glance.
 
 One row per run folder (a folder with a ``config.toml``), newest first:
 
@@ -16,20 +16,38 @@ One row per run folder (a folder with a ``config.toml``), newest first:
   basic tests only, the best mean reward per action over the actors;
 - **last checkpoint** — its number, update count and age (not verified: a resume does that);
 - **age** — since the run first started (``run.json``), else since its config was written.
+
+The table is as wide as the terminal allows: all columns on one line per run when they
+fit (~130 columns), else ``narrow_table``'s five columns of two lines each (80 columns);
+``--wide`` always prints every column, ``--json`` and ``--csv`` print the fields whole.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import dataclasses
 import json
 import os
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TextIO
 
 from hddpg.errors import ConfigError
 from services.runs import RunFolder
+
+if TYPE_CHECKING:
+    from rich.table import Table
+
+
+def escape(text: str) -> str:
+    """``text`` shown as it is by rich (a ``[`` in a run id is not markup)."""
+    from rich.markup import escape as rich_escape
+
+    return rich_escape(text)
+
 
 SERVICE_MODULES = ("services.learner", "services.sim", "services.evaluator", "services.up")
 
@@ -283,40 +301,112 @@ def cells(row: RunSummary, now: float) -> list[str]:
 
 COLUMNS = ("run", "algorithm", "scenario", "status", "episodes", "best test", "last checkpoint",
            "age")  # fmt: skip
+NARROW_COLUMNS = ("run", "status", "episodes", "best test", "checkpoint")
 STATUS_STYLE = {"running": "green", "finished": "blue", "stopped": "yellow"}
+
+
+def _status(status: str) -> str:
+    style = STATUS_STYLE.get(status, "")
+    return f"[{style}]{status}[/{style}]" if style else status
+
+
+def wide_table(rows: list[RunSummary], now: float, title: str) -> Table:
+    """Every column on one line per run (about 130 columns wide)."""
+    from rich.table import Table
+
+    table = Table(title=title)
+    for col in COLUMNS:
+        right = col in ("episodes", "age")
+        table.add_column(col, justify="right" if right else "left", no_wrap=col == "run")
+    for row in rows:
+        values = [escape(v) for v in cells(row, now)]
+        values[3] = _status(row.status)
+        table.add_row(*values)
+    return table
+
+
+def narrow_table(rows: list[RunSummary], now: float, title: str) -> Table:
+    """The same facts in five columns, two lines per run, for an 80-column terminal:
+    the run over its algorithm and scenario, the status over its age, the checkpoint
+    without its update count (``--wide`` or ``--json`` for that)."""
+    from rich.table import Table
+
+    table = Table(title=title)
+    for col in NARROW_COLUMNS:
+        table.add_column(col, justify="right" if col == "episodes" else "left", overflow="fold")
+    for row in rows:
+        run, algorithm, scenario, _, episodes, best, _, started = cells(row, now)
+        ckpt = "-" if row.checkpoint is None else str(row.checkpoint)
+        if row.checkpoint is not None and row.checkpoint_time_s is not None:
+            ckpt += f", {age(now - row.checkpoint_time_s)}"
+        table.add_row(
+            f"{escape(run)}\n[dim]{escape(algorithm)} · {escape(scenario)}[/dim]",
+            f"{_status(row.status)}\n[dim]{escape(started)}[/dim]",
+            escape(episodes),
+            escape(best),
+            escape(ckpt),
+        )
+    return table
+
+
+def write_csv(rows: list[RunSummary], out: TextIO) -> None:
+    """One row per run, the fields of ``RunSummary`` (``--json``'s keys) as columns."""
+    names = [f.name for f in dataclasses.fields(RunSummary)]
+    writer = csv.DictWriter(out, fieldnames=names, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: "" if v is None else v for k, v in row.as_dict().items()})
+
+
+def runs_dir(args: argparse.Namespace) -> Path:
+    """``--runs-dir``, or the older positional DIR (deprecated: a note on stderr)."""
+    if args.dir is not None:
+        if args.runs_dir is not None and Path(args.runs_dir) != Path(args.dir):
+            raise ConfigError(f"runs: two runs folders given ({args.dir} and --runs-dir "
+                              f"{args.runs_dir}); give --runs-dir only")  # fmt: skip
+        print(f"hddpg runs: DIR as a positional argument is deprecated; use --runs-dir {args.dir}",
+              file=sys.stderr)  # fmt: skip
+        return Path(args.dir)
+    return Path(args.runs_dir or "runs")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="hddpg runs",
-        description="List the runs of a runs folder: status, episodes, best test, checkpoint.",
+        description="List the runs of a runs folder: status, episodes, best test, checkpoint. "
+        "The table fits the terminal: all columns on one line when they fit, else two lines "
+        "per run in five columns (--wide: always all columns).",
     )
-    parser.add_argument("dir", nargs="?", default="runs", help="runs folder (default runs)")
-    parser.add_argument("--json", action="store_true", help="one JSON object per run instead")
+    parser.add_argument("dir", nargs="?", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--runs-dir", default=None, help="runs folder (default runs)")
+    out = parser.add_mutually_exclusive_group()
+    out.add_argument("--json", action="store_true", help="one JSON object per run instead")
+    out.add_argument("--csv", action="store_true", help="CSV on stdout instead (one row per run)")
+    out.add_argument("--wide", action="store_true", help="every column, however wide")
     args = parser.parse_args(argv)
-    rows = list_runs(Path(args.dir))
+    root = runs_dir(args)
+    rows = list_runs(root)
     if args.json:
         for row in rows:
             print(json.dumps(row.as_dict()))
         return 0
+    if args.csv:
+        write_csv(rows, sys.stdout)
+        return 0
     from rich.console import Console
-    from rich.table import Table
 
-    now = time.time()
-    table = Table(title=f"runs in {args.dir}")
-    for col in COLUMNS:
-        right = col in ("episodes", "age")
-        table.add_column(col, justify="right" if right else "left", no_wrap=col == "run")
-    for row in rows:
-        values = cells(row, now)
-        style = STATUS_STYLE.get(row.status, "")
-        values[3] = f"[{style}]{row.status}[/{style}]" if style else row.status
-        table.add_row(*values)
     console = Console()
-    if rows:
-        console.print(table)
-    else:
-        console.print(f"no runs in {args.dir}")
+    if not rows:
+        console.print(f"no runs in {escape(str(root))}")
+        return 0
+    now, title = time.time(), f"runs in {escape(str(root))}"
+    table = wide_table(rows, now, title)
+    needed = console.measure(table, options=console.options.update_width(10_000)).maximum
+    if args.wide:
+        console = Console(width=max(console.width, needed))
+    elif needed > console.width:
+        table = narrow_table(rows, now, title)
+    console.print(table)
     return 0
 
 

@@ -9,6 +9,7 @@ the front, so a browser starts playing before the whole file has arrived).
 
 from __future__ import annotations
 
+import contextlib
 import re
 import subprocess
 from dataclasses import dataclass
@@ -73,10 +74,8 @@ class H264Writer:
     def close(self) -> None:
         """Finish the file; ``VideoError`` with ffmpeg's message if it failed."""
         if self._proc.stdin is not None and not self._proc.stdin.closed:
-            try:
+            with contextlib.suppress(BrokenPipeError):  # ffmpeg failed: said below
                 self._proc.stdin.close()
-            except BrokenPipeError:
-                pass
         rc = self._proc.wait()
         if not self._log.closed:
             self._log.close()

@@ -61,7 +61,8 @@ def finished_run(tmp_path_factory):
     try:
         folder = runs / run
         wait_for(lambda: list((folder / "checkpoints").glob("ckpt-*.pt")), 180, "a checkpoint")
-        while_running = json.loads(hddpg("runs", str(runs), "--json").stdout.splitlines()[0])
+        listed = hddpg("runs", "--runs-dir", str(runs), "--json")
+        while_running = json.loads(listed.stdout.splitlines()[0])
         rc = up.wait(timeout=300)
     finally:
         if up.poll() is None:
@@ -194,7 +195,7 @@ def test_runs_lists_the_run_running_then_finished_beside_a_published_one(finishe
 
     # a finished run beside one copied from docs/results (no checkpoints: done >= last test)
     shutil.copytree("docs/results/cam3-seed0", runs / "cam3-seed0")
-    out = hddpg("runs", str(runs), "--json")
+    out = hddpg("runs", "--runs-dir", str(runs), "--json")
     assert out.returncode == 0, out.stderr
     rows = {r["run"]: r for r in map(json.loads, out.stdout.splitlines())}
     assert set(rows) == {run, "cam3-seed0"}
@@ -216,7 +217,7 @@ def test_runs_lists_the_run_running_then_finished_beside_a_published_one(finishe
     )  # fmt: skip
     assert (old["best_value"], old["best_episode"], old["checkpoint"]) == (1.0, 800, None)
 
-    table = hddpg("runs", str(runs))
+    table = hddpg("runs", "--runs-dir", str(runs))
     assert table.returncode == 0, table.stderr
     line = next(x for x in table.stdout.splitlines() if run in x)
     best_cell = f"{best['success_rate']:.0%} @ {best['global_episode']}"
