@@ -3,9 +3,10 @@
     python -m services.evaluator.publish RUN [--runs-dir runs] [--to docs/results]
 
 Copies what a reviewer needs and nothing large: ``config.toml``, ``run.json``,
-``eval.jsonl``, ``health.jsonl``, ``plots/learning_curves.png``, ``policies/*.json``
-(which tests the kept policies come from, not the weights), every ``heldout-*.json`` /
-``.png`` and ``health-checkpoint.json`` (``hddpg health``); ``health.jsonl`` thinned to
+``eval.jsonl`` (and ``eval.csv`` written from it), ``health.jsonl``,
+``plots/learning_curves.png``, ``policies/*.json`` (which tests the kept policies come
+from, not the weights), every ``heldout-*.json`` / ``.png`` and
+``health-checkpoint.json`` (``hddpg health``); ``health.jsonl`` thinned to
 ``HEALTH_ROWS`` evenly spaced rows (a run writes one every 10 s, ~1 MB an hour), and
 ``health.png`` drawn from all of it; and ``training.json``, how the training episodes
 ended by eighths of the run (services/evaluator/outcomes.py, from the simulators'
@@ -23,6 +24,7 @@ import numpy as np
 
 from hddpg.errors import ConfigError
 from services.config import load_experiment
+from services.evaluator.eval_table import write_eval_csv
 from services.evaluator.outcomes import outcomes_table, read_episodes, training_outcomes
 from services.evaluator.plots import plot_health, read_health_log
 from services.runs import RunFolder
@@ -47,6 +49,8 @@ def publish(folder: RunFolder, dest: Path) -> list[Path]:
         if src.is_file():
             name = f"policy-{src.name}" if src.parent == folder.policies else src.name
             written.append(Path(shutil.copy2(src, dest / name)))
+    if folder.eval_log.is_file():
+        written.append(write_eval_csv(dest / folder.eval_log.name))
     rows = read_health_log(folder.health_log)
     if rows:
         kept = [rows[round(i)] for i in np.linspace(0, len(rows) - 1, min(len(rows), HEALTH_ROWS))]

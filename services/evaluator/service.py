@@ -4,9 +4,9 @@ training episodes (``[evaluator]``), in its own environment, without exploration
 It follows ``learner/status`` for the global episode count (``LearnerStatus.episodes``)
 and ``weights`` (newest valid version; refused ones counted by reason), and for each due
 evaluation publishes the basic and/or compound EvalResult on ``eval/<instance>``,
-appends it to ``runs/<run>/eval.jsonl`` and redraws ``plots/learning_curves.png``. The
-learner turns each basic result's per-actor reward per action into σ_g (eq 5.3) for the
-simulators.
+appends it to ``runs/<run>/eval.jsonl``, rewrites ``eval.csv`` from it and redraws
+``plots/learning_curves.png``. The learner turns each basic result's per-actor reward
+per action into σ_g (eq 5.3) for the simulators.
 
 Training continues while a test runs (the thesis paused it; here simulators keep
 stepping): each result names the weights version, update count and global episode it
@@ -30,6 +30,7 @@ from protocol.codec import encode
 from protocol.messages import EvalResult, LearnerStatus
 from protocol.streams import declare_alive, declare_publisher, has_subscribers
 from services.board import Board, eval_scalars
+from services.evaluator.eval_table import write_eval_csv
 from services.evaluator.plots import plot_learning_curves, read_eval_log
 from services.evaluator.policies import PolicyKeeper
 from services.evaluator.testing import (
@@ -188,6 +189,7 @@ class EvaluatorService(Service):
                 log.info("best %s test so far: policy saved", result.kind)
         self.evaluations += 1
         self.board.flush()
+        write_eval_csv(self.ctx.folder.eval_log)  # eval.csv: the same tests, as a table
         every = self.settings.every_episodes
         latest = status_episodes(self.status.value) or episodes
         self.target = (max(episodes, latest) // every + 1) * every  # missed points skipped

@@ -7,6 +7,7 @@ filming its saved policy."""
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import re
@@ -137,6 +138,11 @@ def test_tensorboard_files_hold_what_the_run_published_tested_and_logged(finishe
     # evaluator: every line of eval.jsonl at its global episode
     evaluator = scalars(folder / "tb" / "evaluator")
     results = [json.loads(x) for x in (folder / "eval.jsonl").read_text().splitlines()]
+    # eval.csv beside it, written by the evaluator process: the same tests, one row each
+    table = list(csv.DictReader((folder / "eval.csv").open()))
+    assert [(int(r["global_episode"]), r["kind"]) for r in table] == [
+        (r["global_episode"], r["kind"]) for r in results
+    ]
     compound = [r for r in results if r["kind"] == "compound"]
     basic = [r for r in results if r["kind"] == "basic"]
     assert compound and basic
@@ -202,6 +208,11 @@ def test_runs_lists_the_run_running_then_finished_beside_a_published_one(finishe
     mine = rows[run]
     newest = max(int(p.name[5:17]) for p in (folder / "checkpoints").glob("ckpt-*.pt"))
     results = [json.loads(x) for x in (folder / "eval.jsonl").read_text().splitlines()]
+    # eval.csv beside it, written by the evaluator process: the same tests, one row each
+    table = list(csv.DictReader((folder / "eval.csv").open()))
+    assert [(int(r["global_episode"]), r["kind"]) for r in table] == [
+        (r["global_episode"], r["kind"]) for r in results
+    ]
     best = max((r for r in results if r["kind"] == "compound"),
                key=lambda r: (r["success_rate"], -r["global_episode"]))  # fmt: skip
     assert (mine["algorithm"], mine["scenario"], mine["status"]) == (

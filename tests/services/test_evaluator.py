@@ -4,6 +4,7 @@ rate, mean reward ± std, mean steps), and the learning-curve picture."""
 
 from __future__ import annotations
 
+import csv
 import json
 import time
 
@@ -21,6 +22,7 @@ from protocol.messages import EvalResult, LearnerStatus, Metrics, Weights
 from protocol.streams import declare_publisher
 from scenarios.tasks import SKILL_ACTIONS
 from services.config import experiment_from_mapping
+from services.evaluator.eval_table import write_eval_csv
 from services.evaluator.plots import plot_learning_curves, read_eval_log
 from services.evaluator.service import EvaluatorService, next_target
 from services.evaluator.testing import (
@@ -247,6 +249,32 @@ def test_learning_curves_are_drawn_from_the_eval_log(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 5000
     assert plot_learning_curves([], tmp_path / "none.png") is None
     assert json.loads(lines[2])["actor_reward_per_action"] == [0.1, 0.1]
+
+
+def test_eval_csv_is_the_eval_log_as_a_table_one_row_per_test(tmp_path):
+    log = tmp_path / "eval.jsonl"
+    done = Evaluated(3, 120, 40, "ApproachObject", "0")
+    basic = [[Episode(reward=1.0, steps=4, event="time_limit", task_reward=r)] * 10
+             for r in (2.0, 4.0)]  # fmt: skip
+    compound = [Episode(reward=9.5, steps=8, event="success", task_reward=0.0)] * 7 + [
+        Episode(reward=-1.0, steps=3, event="crash", task_reward=0.0)
+    ] * 3
+    results = [basic_result(basic, ("forward", "left"), done), compound_result(compound, done)]
+    log.write_bytes(b"".join(encode(r) + b"\n" for r in results))
+    path = write_eval_csv(log)
+    assert path == tmp_path / "eval.csv"
+    rows = list(csv.DictReader(path.open()))
+    assert [r["kind"] for r in rows] == ["basic", "compound"]
+    b, c = rows
+    assert (b["global_episode"], b["update_count"], b["weights_version"]) == ("40", "120", "3")
+    assert float(b["reward_per_action_0"]) == results[0].actor_reward_per_action[0] == 0.5
+    assert float(b["reward_per_action_1"]) == results[0].actor_reward_per_action[1] == 1.0
+    assert b["success_rate"] == "" and c["reward_per_action_0"] == ""
+    assert float(c["success_rate"]) == 0.7 and float(c["steps_mean"]) == results[1].steps_mean
+    for key, value in results[1].details.items():  # the details a test reports, by name
+        assert float(c[f"details.{key}"]) == value
+    log.write_bytes(log.read_bytes() + encode(results[1]) + b"\n")  # a third test
+    assert len(list(csv.DictReader(write_eval_csv(log).open()))) == 3
 
 
 def test_the_health_figure_draws_the_layers_and_critic_each_algorithm_measures(tmp_path):

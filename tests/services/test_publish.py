@@ -6,6 +6,7 @@ torch's SummaryWriter) and read back by tensorboard's reader, as in a run.
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 from pathlib import Path
@@ -66,7 +67,13 @@ def test_publish_copies_the_small_artefacts_and_the_training_table(
     dest = tmp_path / "docs" / "results" / "r0"
     (run.path / "health-checkpoint.json").write_text('{"alive.conv1": 1.0}\n')
     written = {p.name for p in publish(run, dest)}
-    assert {"config.toml", "eval.jsonl", "training.json", "health-checkpoint.json"} <= written
+    assert {"config.toml", "eval.jsonl", "eval.csv", "training.json",
+            "health-checkpoint.json"} <= written  # fmt: skip
+    tests = (dest / "eval.jsonl").read_text().splitlines()
+    table = list(csv.DictReader((dest / "eval.csv").open()))
+    assert [int(r["global_episode"]) for r in table] == [
+        json.loads(t)["global_episode"] for t in tests
+    ]
     assert not any(p.suffix == ".pt" for p in dest.rglob("*"))  # never checkpoints
     training = json.loads((dest / "training.json").read_text())
     assert [p["success"] for p in training["parts"]] == [0.0] * 4 + [0.5] * 4
