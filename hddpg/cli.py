@@ -80,6 +80,12 @@ def _runs(argv: list[str] | None) -> int:
     return main(argv)
 
 
+def _diff(argv: list[str] | None) -> int:
+    from services.config_diff import main
+
+    return main(argv)
+
+
 def _board(argv: list[str] | None) -> int:
     from services.board import main
 
@@ -141,6 +147,7 @@ COMMANDS: dict[str, Command] = {
     "play": Command(_play, "film a run's saved policy: MP4 of top view and camera, trajectories"),
     "params": Command(_params, "print the parameter-count table against the thesis's figures"),
     "runs": Command(_runs, "runs at a glance: status, episodes, best test, checkpoint, age"),
+    "diff": Command(_diff, "the config keys where two runs differ, with both values"),
     "board": Command(_board, "TensorBoard (this machine only) on the runs folder or on some runs"),
     "up": Command(_up, "run an experiment: router, learner, simulators, evaluator, live view"),
     "watch": Command(_watch, "print a run's metrics and evaluation results as they arrive"),
