@@ -39,6 +39,7 @@ from agents.common import health_report as health
 from hddpg.config import load_toml
 from hddpg.errors import ConfigError
 from hddpg.logs import check_log_level
+from hddpg.text import plural
 from protocol.keys import Keys, validate_name
 from protocol.session import LOCAL_ROUTER, SessionConfig, open_session
 from protocol.tap import Tap, TapItem
@@ -456,7 +457,8 @@ class Up:
             print(
                 f"hddpg up: run {folder.run_id} ({'resumed' if self.resumed else 'new'}) on "
                 f"{self.listen}; folder {folder.path}; {exp.agent.algorithm} on "
-                f"{exp.env.scenario}, {self.sims} simulators, until {self.target} episodes",
+                f"{exp.env.scenario}, {plural(self.sims, 'simulator')}, until "
+                f"{plural(self.target, 'episode')}",
                 flush=True,
             )
             keys = self.keys
@@ -500,12 +502,23 @@ class Up:
                       f"(log: {child.log})", file=sys.stderr)  # fmt: skip
         why = self.stopped_by[0] if self.stopped_by else "done"
         self._record_stop(why)
-        print(
-            f"hddpg up: stopped ({why}) after {time.monotonic() - self.started:.1f} s; run "
-            f"folder {folder.path}; resume with: {self.resume_command()}",
-            flush=True,
-        )
+        print(self.farewell(why, time.monotonic() - self.started), flush=True)
         return code
+
+    def farewell(self, why: str, elapsed_s: float) -> str:
+        """The last line: finished (how to extend it) once the learner's episodes reached
+        the target, else stopped and how to resume."""
+        done, where = self.state.episodes(), f"run folder {self.folder.path}"
+        if done is not None and done >= self.target:
+            return (
+                f"hddpg up: finished: {done} of {plural(self.target, 'episode')} done after "
+                f"{elapsed_s:.1f} s; {where}; extend it with: {self.resume_command()} "
+                f"--episodes N (N > {done})"
+            )
+        return (
+            f"hddpg up: stopped ({why}) after {elapsed_s:.1f} s; {where}; resume with: "
+            f"{self.resume_command()}"
+        )
 
     def _record_stop(self, why: str) -> None:
         """The episodes done and why it stopped, into this start's ``run.json`` record."""

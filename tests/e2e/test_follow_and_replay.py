@@ -72,6 +72,10 @@ def finished_run(tmp_path_factory):
         watcher.close()
     assert rc == 0, log.read_text()[-3000:]
     assert "episodes done" in log.read_text()  # it stopped by itself at the target
+    assert f"2 simulators, until {TARGET} episodes" in log.read_text()
+    last = log.read_text().splitlines()[-1]
+    assert last.startswith("hddpg up: finished: ") and f"of {TARGET} episodes done" in last
+    assert "resume with" not in log.read_text()  # it finished: nothing to resume
     assert processes_of(run) == []
     return {"run": run, "runs": runs, "folder": folder, "watcher": watcher,
             "while_running": while_running, "tmp": tmp}  # fmt: skip

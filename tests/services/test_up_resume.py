@@ -123,6 +123,20 @@ def learner_metrics(episodes: int) -> Metrics:
     )  # fmt: skip
 
 
+def test_the_last_line_says_finished_at_the_target_and_resume_only_when_stopped_early(tmp_path):
+    stopped_run(tmp_path, episodes_done=943, target=1000)
+    run = up("--run", "r", "--runs-dir", str(tmp_path))
+    run.state.take(item(learner_metrics(943), "hddpg/v1/r/metrics/learner/0"))
+    early = run.farewell("SIGINT", 12.34)
+    assert early.startswith("hddpg up: stopped (SIGINT) after 12.3 s; run folder ")
+    assert early.endswith(f"resume with: {run.resume_command()}")
+    run.state.take(item(learner_metrics(1000), "hddpg/v1/r/metrics/learner/0"))
+    done = run.farewell("1000 episodes done", 99.0)
+    assert done.startswith("hddpg up: finished: 1000 of 1000 episodes done after 99.0 s")
+    assert "stopped" not in done and "resume with" not in done
+    assert done.endswith(f"extend it with: {run.resume_command()} --episodes N (N > 1000)")
+
+
 def test_the_live_view_fits_80_columns_with_progress_eta_rates_and_the_latest_test():
     state = LiveState()
     state.take(item(learner_metrics(100), "hddpg/v1/r/metrics/learner/0", 1000.0))
