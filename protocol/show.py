@@ -5,6 +5,11 @@ The way a person looks at a running system from outside::
     hddpg protocol show --run exp1            # a client of tcp/127.0.0.1:7447 by default
     hddpg protocol show 'hddpg/v1/exp1/metrics/**' --count 5
 
+``--run RUN`` is refused (one line, exit code 2) when no process of that run holds a
+liveliness token on the router: a mistyped run id would otherwise print nothing, for
+ever. A key expression is subscribed to as it is, so ``'hddpg/v1/RUN/**'`` waits for
+a run that has not started yet.
+
 Bulk messages are summarised (sequence numbers, counts, versions); JSON messages are
 printed whole. A message that does not decode prints ``INVALID`` and the reason.
 """
@@ -26,11 +31,13 @@ from protocol.keys import Keys, check_key_expr, parse_key
 from protocol.limits import DEFAULT_LIMITS
 from protocol.messages import ExperienceBatch, Message, Weights
 from protocol.session import (
+    SessionConfig,
     add_session_arguments,
     open_session,
     or_local_router,
     session_config_from_args,
 )
+from protocol.streams import live_tokens
 from protocol.tap import Tap, TapItem, check_count_and_duration
 
 
@@ -81,6 +88,16 @@ def describe_item(item: TapItem) -> str:
     return f"{stamp} {short} {type(msg).__name__} {summarize(msg)}"
 
 
+def no_live_run(tool: str, keys: Keys, cfg: SessionConfig) -> str:
+    """The one line for a run no live process of which holds a liveliness token."""
+    where = ", ".join(cfg.connect) or cfg.config_file or "this session"
+    return (
+        f"{tool}: no run {keys.run_id!r} is live on {where} (no liveliness token under "
+        f"{keys.all_alive}); to wait for it to start: hddpg protocol show "
+        f"'{keys.everything}'"
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="hddpg protocol show",
@@ -89,7 +106,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "key_expr", nargs="?", default=None, help="Zenoh key expression (default: all of --run)"
     )
-    parser.add_argument("--run", default=None, help="run id: show hddpg/v1/RUN/** and liveliness")
+    parser.add_argument(
+        "--run", default=None,
+        help="run id: show hddpg/v1/RUN/** and liveliness (refused when no process of the run "
+        "is alive; a KEY_EXPR waits for anything)",
+    )  # fmt: skip
     parser.add_argument("--count", type=int, default=None, help="stop after N messages")
     parser.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     add_session_arguments(parser)
@@ -103,10 +124,13 @@ def main(argv: list[str] | None = None) -> int:
     check_count_and_duration(args.count, args.duration)
     keys = Keys(args.run) if args.run else None
     key_expr = check_key_expr(args.key_expr) if args.key_expr else Keys(args.run).everything
-    session = open_session(or_local_router(session_config_from_args(args)))
+    cfg = or_local_router(session_config_from_args(args))
+    session = open_session(cfg)
     seen = 0
     deadline = time.monotonic() + args.duration if args.duration else None
     try:
+        if keys is not None and args.key_expr is None and not live_tokens(session, keys):
+            raise ConfigError(no_live_run("protocol show", keys, cfg))
         with Tap(session, key_expr, alive_expr=keys.all_alive if keys else None) as tap:
             while args.count is None or seen < args.count:
                 left = 0.5 if deadline is None else min(0.5, deadline - time.monotonic())

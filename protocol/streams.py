@@ -179,3 +179,14 @@ def declare_alive(
 ) -> zenoh.LivelinessToken:
     """The liveliness token of a running service instance (undeclared when it stops)."""
     return session.liveliness().declare_token(keys.alive(service, instance))
+
+
+def live_tokens(session: zenoh.Session, keys: Keys, timeout_s: float = 2.0) -> list[str]:
+    """The liveliness tokens of ``keys``'s run that the router knows of now (their keys,
+    sorted): empty when no process of the run is alive anywhere this session can see."""
+    found = []
+    for reply in session.liveliness().get(keys.all_alive, timeout=timeout_s):
+        sample = reply.ok
+        if sample is not None:
+            found.append(str(sample.key_expr))
+    return sorted(found)

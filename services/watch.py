@@ -7,6 +7,12 @@ every run's, without RUN. One line per message: the service and instance, then i
 counters and gauges (metrics) or the test's figures; and one line each time a service's
 liveliness token comes or goes (``sim/3 left``: that process stopped or was killed;
 ``sim/3 joined``).
+
+A RUN that is neither a run folder under ``--runs-dir`` (default ``runs``) nor has a
+live process on the router (a liveliness token: a run on other machines) is refused in
+one line, exit code 2 — a mistyped id used to print nothing, for ever. A run folder
+with nothing running is watched (it may be resumed); ``hddpg protocol show
+'hddpg/v1/RUN/**'`` waits for a run that has neither yet.
 """
 
 from __future__ import annotations
@@ -14,17 +20,24 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from agents.common import health_report as health
+from hddpg.errors import ConfigError
 from protocol.keys import ROOT, VERSION_CHUNK, Keys
 from protocol.session import (
+    SessionConfig,
     add_session_arguments,
     open_session,
     or_local_router,
     session_config_from_args,
 )
+from protocol.streams import live_tokens
 from protocol.tap import Tap, check_count_and_duration
+from services.runs import RunFolder
 
 
 def format_message(key: str, obj: dict[str, Any], *, width: int = 12) -> str:
@@ -66,6 +79,18 @@ def _short(v: Any) -> str:
     return "-" if v is None else str(v)
 
 
+def check_run(run: str, runs_dir: Path, session: zenoh.Session, cfg: SessionConfig) -> None:
+    """``ConfigError`` unless ``run`` has a folder in ``runs_dir`` or a live process (a
+    liveliness token on the router: a run on other machines)."""
+    if RunFolder(runs_dir, run).exists() or live_tokens(session, Keys(run)):
+        return
+    raise ConfigError(
+        f"watch: no run {run!r}: no run folder {runs_dir / run} and no live process of it "
+        f"on {', '.join(cfg.connect) or 'this session'} (hddpg runs lists the runs here; "
+        "hddpg watch without RUN shows every run)"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="hddpg watch",
@@ -75,6 +100,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--count", type=int, default=None, help="stop after N messages")
     parser.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     parser.add_argument("--evals-only", action="store_true", help="only evaluation results")
+    parser.add_argument(
+        "--runs-dir", type=Path, default=Path("runs"),
+        help="where RUN's folder is looked for (default runs)",
+    )  # fmt: skip
     add_session_arguments(parser)
     args = parser.parse_args(argv)
     check_count_and_duration(args.count, args.duration)
@@ -86,10 +115,17 @@ def main(argv: list[str] | None = None) -> int:
         metrics = f"{ROOT}/{VERSION_CHUNK}/*/metrics/**"
         evals = f"{ROOT}/{VERSION_CHUNK}/*/eval/*"
     session = open_session(cfg)
-    alive = None if args.evals_only else (metrics.rsplit("/metrics/", 1)[0] + "/alive/**")
-    taps = [Tap(session, evals)]
-    if not args.evals_only:
-        taps.append(Tap(session, metrics, alive_expr=alive))
+    taps: list[Tap] = []
+    try:
+        if args.run is not None:
+            check_run(args.run, args.runs_dir, session, cfg)
+        alive = None if args.evals_only else (metrics.rsplit("/metrics/", 1)[0] + "/alive/**")
+        taps.append(Tap(session, evals))
+        if not args.evals_only:
+            taps.append(Tap(session, metrics, alive_expr=alive))
+    except BaseException:
+        session.close()
+        raise
     seen = 0
     end = None if args.duration is None else time.monotonic() + args.duration
     try:

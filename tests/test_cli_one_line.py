@@ -28,6 +28,7 @@ from protocol.session import (
     open_session,
     session_config_from_args,
 )
+from protocol.streams import declare_alive
 
 SMOKE = "configs/smoke.toml"
 
@@ -207,6 +208,7 @@ def test_a_tool_given_only_an_endpoint_is_a_client_and_prints(command):
     encoding = zenoh.Encoding(encoding_of(Metrics))
     with router_process() as endpoint:
         session = open_session(loopback_client_config(endpoint))
+        token = declare_alive(session, keys, "learner", "0")  # the run is live: not refused
         args = ["watched"] if command == "watch" else ["--run", "watched"]
         tool = subprocess.Popen(
             [sys.executable, "-m", "hddpg.cli", *command.split(), *args,
@@ -227,4 +229,25 @@ def test_a_tool_given_only_an_endpoint_is_a_client_and_prints(command):
         finally:
             tool.terminate()
             tool.wait(timeout=30)
+            token.undeclare()
             session.close()
+
+
+@pytest.mark.parametrize("command", ["watch", "protocol show"])
+def test_a_run_with_no_folder_and_no_live_process_is_refused_not_watched_in_silence(
+    command, zenoh_router, tmp_path
+):
+    """`hddpg watch nope` and `protocol show --run nope` used to wait for ever, rc 0."""
+    args = ["nope", "--runs-dir", str(tmp_path)] if command == "watch" else ["--run", "nope"]
+    r = hddpg(*command.split(), *args, "--zenoh-connect", zenoh_router, "--duration", "60")
+    line = assert_one_line(r, "no run 'nope'", zenoh_router)
+    assert r.returncode == 2 and r.stdout == ""
+    assert ("no run folder" in line) == (command == "watch")
+
+
+def test_watch_follows_a_run_folder_with_nothing_running_yet(zenoh_router, tmp_path):
+    (tmp_path / "quiet").mkdir()
+    (tmp_path / "quiet" / "config.toml").write_text(Path(SMOKE).read_text())
+    r = hddpg("watch", "quiet", "--runs-dir", str(tmp_path), "--zenoh-connect", zenoh_router,
+              "--duration", "1")  # fmt: skip
+    assert (r.returncode, r.stderr) == (0, "")

@@ -114,13 +114,33 @@ def test_checker_flags_frames_that_were_never_sent_but_not_frames_sent_before_it
     assert any("never sent" in e for e in c.errors), c.errors
 
 
-def publish_when_heard(session, run_keys, stream, key, messages):
-    pub = declare_publisher(session, stream, key)
-    deadline = time.monotonic() + 60
-    while not has_subscribers(pub) and time.monotonic() < deadline:
-        time.sleep(0.005)
-    for m in messages:
-        pub.put(encode(m))
+class PublishWhenHeard:
+    """Puts ``messages`` on ``key`` from a thread once the tool under test subscribes;
+    ``join`` fails the test when no subscriber showed up within ``timeout_s`` (it used
+    to put them into the void at the deadline and let the test fall through)."""
+
+    def __init__(self, session, stream, key, messages, timeout_s=60.0):
+        self.failure = None
+        self.thread = threading.Thread(
+            target=self._run, args=(session, stream, key, messages, timeout_s), daemon=True
+        )
+        self.thread.start()
+
+    def _run(self, session, stream, key, messages, timeout_s):
+        pub = declare_publisher(session, stream, key)
+        deadline = time.monotonic() + timeout_s
+        while not has_subscribers(pub):
+            if time.monotonic() >= deadline:
+                self.failure = f"nobody subscribed to {key} within {timeout_s} s"
+                return
+            time.sleep(0.005)
+        for m in messages:
+            pub.put(encode(m))
+
+    def join(self):
+        self.thread.join()
+        if self.failure is not None:
+            pytest.fail(self.failure)
 
 
 def tool_args(run_keys, endpoint, *extra):
@@ -134,11 +154,7 @@ def test_protocol_check_passes_a_conforming_system(
     token = declare_alive(session, run_keys, "sim", "sim-0")
     latched = LatchedPublisher(session, run_keys, "weights")
     latched.put(GOLDEN["Weights"])
-    t = threading.Thread(
-        target=publish_when_heard,
-        args=(session, run_keys, "experience", run_keys.experience("sim-0"), batches(5)),
-    )
-    t.start()
+    t = PublishWhenHeard(session, "experience", run_keys.experience("sim-0"), batches(5))
     # it listens until it has the 5 batches (however slow the machine), at most 120 s
     args = ["--count", "5", "--duration", "120", "--expect", "experience"]
     code = check.main(tool_args(run_keys, zenoh_router, *args, "--expect", "weights_latest"))
@@ -153,11 +169,7 @@ def test_protocol_check_fails_a_broken_system(
     zenoh_router, zenoh_session_factory, run_keys, capsys
 ):
     session = zenoh_session_factory()
-    t = threading.Thread(
-        target=publish_when_heard,
-        args=(session, run_keys, "experience", run_keys.experience("sim-0"), batches(4)[::2]),
-    )
-    t.start()
+    t = PublishWhenHeard(session, "experience", run_keys.experience("sim-0"), batches(4)[::2])
     code = check.main(tool_args(run_keys, zenoh_router, "--count", "2", "--duration", "120"))
     t.join()
     out = capsys.readouterr().out
@@ -174,18 +186,17 @@ def test_protocol_show_prints_one_decoded_line_per_message(
     zenoh_router, zenoh_session_factory, run_keys, capsys
 ):
     session = zenoh_session_factory()
+    token = declare_alive(session, run_keys, "learner", "0")  # --run RUN: a live run
     msgs = [GOLDEN["LearnerStatus"], GOLDEN["LearnerStatus"]]
-    t = threading.Thread(
-        target=publish_when_heard, args=(session, run_keys, "status", run_keys.status, msgs)
-    )
-    t.start()
-    code = show.main(tool_args(run_keys, zenoh_router, "--count", "2", "--duration", "20"))
+    t = PublishWhenHeard(session, "status", run_keys.status, msgs)
+    code = show.main(tool_args(run_keys, zenoh_router, "--count", "3", "--duration", "20"))
     t.join()
+    del token
     lines = capsys.readouterr().out.strip().splitlines()
-    assert code == 0 and len(lines) == 2
-    assert all(
-        "learner/status LearnerStatus" in line and '"insert_limit":2100' in line for line in lines
-    )
+    assert code == 0 and len(lines) == 3
+    assert sum("alive/learner/0 JOIN" in line for line in lines) == 1  # the run's token
+    statuses = [line for line in lines if "learner/status LearnerStatus" in line]
+    assert len(statuses) == 2 and all('"insert_limit":2100' in line for line in statuses)
 
 
 def test_show_describes_bulk_messages_and_invalid_ones():

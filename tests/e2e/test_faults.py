@@ -71,13 +71,17 @@ def test_a_killed_simulator_is_gone_its_restart_rejoins_and_nothing_it_sent_is_l
     run, ep = run_id("simkill"), endpoint()
     router = Router(ep, tmp_path / "logs" / "router.log").start()
     system = System(tmp_path, run, ep, patient_smoke(tmp_path), log_level="DEBUG")
-    watch = subprocess.Popen(
-        [sys.executable, "-m", "services.watch", run, "--zenoh-connect", ep],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
     obs = Observer(ep, run, experience=True)
+    watch = None
     try:
         learner = system.service("learner", "0", log_level="INFO")
+        # watch refuses a run with neither a folder nor a live process: start it on the folder
+        wait_for((system.folder / "config.toml").is_file, START_S, "the run folder")
+        watch = subprocess.Popen(
+            [sys.executable, "-m", "services.watch", run, "--runs-dir", str(system.runs),
+             "--zenoh-connect", ep],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
         a = system.service("sim", "a")
         b = system.service("sim", "b")
         wait_for(lambda: obs.counter("learner", "0", "updates") >= 50, START_S, "50 updates")
@@ -128,8 +132,10 @@ def test_a_killed_simulator_is_gone_its_restart_rejoins_and_nothing_it_sent_is_l
                  "the learner to take every message sent")  # fmt: skip
         assert learner.stop()[0] == 0
     finally:
-        watch.terminate()
-        watched = watch.communicate(timeout=30 * PATIENCE)[0]
+        watched = ""
+        if watch is not None:
+            watch.terminate()
+            watched = watch.communicate(timeout=30 * PATIENCE)[0]
         obs.close()
         system.close()
         router.kill()
