@@ -16,6 +16,7 @@ import sys
 from collections.abc import Sequence
 from typing import NamedTuple
 
+from hddpg.config import did_you_mean
 from hddpg.entry import Main, run_entry
 
 __all__ = ["COMMANDS", "Command", "main", "resolve", "run_entry"]
@@ -173,6 +174,15 @@ def _group(word: str) -> str | None:
     return word if grouped and word not in COMMANDS else None
 
 
+def _unknown(argv: Sequence[str]) -> str:
+    """``unknown command 'evl' (did you mean 'eval'?)``: the word that is no command —
+    the first, or the second after a group word (``protocol shwo``) — and the closest."""
+    group = _group(argv[0])
+    word = f"{group} {argv[1]}" if group is not None and len(argv) > 1 else argv[0]
+    words = sorted({*COMMANDS, *(k.split()[0] for k in COMMANDS)})
+    return f"unknown command {word!r}{did_you_mean(word, words)}"
+
+
 def _version() -> str:
     from hddpg import __version__
 
@@ -203,10 +213,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if group is not None and argv[1:2] in ([], ["-h"], ["--help"]):
             print(_usage(group))  # `hddpg protocol`: its commands
             return 0
-        print(
-            f"hddpg: error: unknown command {' '.join(argv[:2])!r}\n\n{_usage(group)}",
-            file=sys.stderr,
-        )
+        print(f"hddpg: error: {_unknown(argv)}\n\n{_usage(group)}", file=sys.stderr)
         return 2
     sys.argv[0] = f"hddpg {name}"
     return run_entry(COMMANDS[name].main, rest)

@@ -9,11 +9,12 @@ are the thesis's tables. ``from_mapping`` builds such a dataclass from a plain m
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import json
 import tomllib
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -81,7 +82,8 @@ def from_mapping(cls: type[T], data: Mapping[str, Any] | None, *, where: str = "
     unknown = sorted(set(data) - set(fields))
     if unknown:
         known = ", ".join(sorted(fields))
-        raise ConfigError(f"{_join(where, unknown[0])}: unknown key (known keys: {known})")
+        hint = did_you_mean(unknown[0], fields)
+        raise ConfigError(f"{_join(where, unknown[0])}: unknown key{hint} (known keys: {known})")
     values = {name: _coerce(hints[name], value, _join(where, name)) for name, value in data.items()}
     try:
         obj = cls(**values)
@@ -90,6 +92,13 @@ def from_mapping(cls: type[T], data: Mapping[str, Any] | None, *, where: str = "
     except (TypeError, ValueError) as e:
         raise ConfigError(f"{where or cls.__name__}: {e}") from None
     return obj
+
+
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """``" (did you mean 'meta_lr'?)"`` for the closest of ``choices`` to a mistyped
+    ``word``, or ``""`` when none is close (difflib's ratio ≥ 0.6)."""
+    close = difflib.get_close_matches(word, list(choices), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def _in_table(message: str, cls: type, where: str) -> str:

@@ -29,7 +29,7 @@ from typing import Any
 
 from agents.core import AgentConfig
 from agents.registry import algorithm, load_config
-from hddpg.config import dump_toml, from_mapping, load_toml
+from hddpg.config import did_you_mean, dump_toml, from_mapping, load_toml
 from hddpg.errors import ConfigError
 from protocol.keys import validate_name
 from protocol.limits import Limits
@@ -295,7 +295,10 @@ def experiment_from_mapping(
     """Build and check an ``Experiment`` from a parsed TOML document."""
     unknown = sorted(set(data) - set(TABLES))
     if unknown:
-        raise ConfigError(f"{unknown[0]}: unknown table (known tables: {', '.join(TABLES)})")
+        hint = did_you_mean(unknown[0], TABLES)
+        raise ConfigError(
+            f"{unknown[0]}: unknown table{hint} (known tables: {', '.join(TABLES)})"
+        )
     agent_table = _table(data, "agent")
     name = agent_table.pop("algorithm", None)
     if not isinstance(name, str):

@@ -3,6 +3,7 @@ naming the key."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import tomllib
@@ -61,13 +62,19 @@ def with_change(table: str, **values) -> dict:
 @pytest.mark.parametrize(
     ("data", "message"),
     [
-        ({**GOOD, "learnr": {}}, "learnr: unknown table"),
+        ({**GOOD, "learnr": {}}, "learnr: unknown table (did you mean 'learner'?)"),
         (with_change("agent", actor_lr="fast"), "agent.actor_lr: expected a number"),
-        (with_change("agent", actro_lr=0.1), "agent.actro_lr: unknown key"),
+        (
+            with_change("agent", actro_lr=0.1),
+            "agent.actro_lr: unknown key (did you mean 'actor_lr'?)",
+        ),
         (with_change("agent", algorithm="ppo"), "algorithm: unknown 'ppo'"),
         (with_change("agent", n_actors=3), "agent.n_actors: expected 4"),
         (with_change("env", scenario="Maze"), "scenario: expected one of"),
-        (with_change("env", fram_stack=3), "env.fram_stack: unknown key"),
+        (
+            with_change("env", fram_stack=3),
+            "env.fram_stack: unknown key (did you mean 'frame_stack'?)",
+        ),
         (with_change("sim", count="two"), "sim.count: expected an integer"),
         (with_change("sim", count=0), "sim.count: expected a positive number"),
         (with_change("run", id="a/b"), "run.id: expected 1-64 characters"),
@@ -82,7 +89,7 @@ def test_a_bad_table_is_named_in_one_line(data, message):
     if message is None:  # the control case: the change alone is fine
         experiment_from_mapping(data)
         return
-    with pytest.raises(ConfigError, match=message.replace("(", r"\(")) as info:
+    with pytest.raises(ConfigError, match=re.escape(message)) as info:
         experiment_from_mapping(data)
     assert "\n" not in str(info.value)
 
@@ -122,6 +129,11 @@ def test_a_malformed_override_is_one_readable_error(bad):
         load_experiment("configs/default.toml", resolve_env=False, overrides=[bad])
 
 
-def test_an_override_of_an_unknown_key_names_it():
-    with pytest.raises(ConfigError, match=r"agent\.meta_l3"):
-        load_experiment("configs/default.toml", resolve_env=False, overrides=["agent.meta_l3=0"])
+def test_an_override_of_an_unknown_key_names_it_and_the_closest_known_one():
+    with pytest.raises(
+        ConfigError, match=re.escape("agent.bach_size: unknown key (did you mean 'batch_size'?)")
+    ):
+        load_experiment("configs/default.toml", resolve_env=False, overrides=["agent.bach_size=0"])
+    with pytest.raises(ConfigError) as far:  # nothing close: no guess
+        load_experiment("configs/default.toml", resolve_env=False, overrides=["agent.zzz=0"])
+    assert "did you mean" not in str(far.value) and "known keys: " in str(far.value)
