@@ -296,9 +296,7 @@ def experiment_from_mapping(
     unknown = sorted(set(data) - set(TABLES))
     if unknown:
         hint = did_you_mean(unknown[0], TABLES)
-        raise ConfigError(
-            f"{unknown[0]}: unknown table{hint} (known tables: {', '.join(TABLES)})"
-        )
+        raise ConfigError(f"{unknown[0]}: unknown table{hint} (known tables: {', '.join(TABLES)})")
     agent_table = _table(data, "agent")
     name = agent_table.pop("algorithm", None)
     if not isinstance(name, str):

@@ -60,13 +60,18 @@ def checkpoint_health(folder: RunFolder) -> dict[str, Any]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="hddpg health", description=__doc__)
-    p.add_argument("run")
-    p.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    p = argparse.ArgumentParser(
+        prog="hddpg health",
+        description="Measure the network health of a run's newest checkpoint: live units per "
+        "layer, Q spread, actors at the bound — on the checkpoint's replay when it was saved "
+        "with one, else on states its policy acts afresh.",
+    )
+    p.add_argument("run", help="run id (a folder under --runs-dir)")
+    p.add_argument("--runs-dir", type=Path, default=Path("runs"), help="default runs")
     p.add_argument(
         "--out", type=Path, default=None, help="JSON file (default: RUN/health-checkpoint.json)"
     )
-    p.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1; 0: torch's)")
     args = p.parse_args(argv)
     configure_cpu(args.threads)
     folder = RunFolder(args.runs_dir, args.run)

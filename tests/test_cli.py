@@ -1,5 +1,6 @@
 """The front door: every registered subcommand imports and answers --help."""
 
+import re
 import subprocess
 import sys
 
@@ -48,3 +49,34 @@ def test_every_command_answers_help(name):
     )
     assert r.returncode == 0, r.stderr
     assert "usage:" in r.stdout
+
+
+def help_blocks(text: str) -> dict[str, str]:
+    """``--option`` -> its help text, from an argparse ``--help`` page (options that take a
+    value only)."""
+    blocks: dict[str, str] = {}
+    current = None
+    for line in text.splitlines():
+        m = re.match(r"^  (-{1,2}[\w-]+)(?:, --[\w-]+)? [A-Z_]+", line)
+        if m:
+            current = m.group(1)
+            blocks[current] = line
+        elif current and line.startswith("        "):
+            blocks[current] += " " + line.strip()
+        else:
+            current = None
+    return blocks
+
+
+@pytest.mark.parametrize("name", ["play", "eval", "health", "report"])
+def test_every_option_of_the_offline_commands_says_its_default(name, capsys):
+    with pytest.raises(SystemExit):
+        main([name, "--help"])
+    text = capsys.readouterr().out
+    blocks = help_blocks(text)
+    assert blocks, text
+    for option, block in blocks.items():
+        assert "default" in block, (option, block)
+    assert "``" not in text and "2e75a52" not in text  # no developer notes
+    if name == "report":
+        assert "default docs/results" in text and "default docs" in blocks["--out"]

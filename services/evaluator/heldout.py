@@ -239,11 +239,17 @@ def _parser() -> argparse.ArgumentParser:
         description="Held-out test of a run's saved policy (success with a Wilson 95 % interval).",
     )
     p.add_argument("run", help="run id (a folder under --runs-dir)")
-    p.add_argument("--checkpoint", default="best", help="best | latest | N (ckpt-N.pt)")
-    p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--runs-dir", type=Path, default=Path("runs"))
-    p.add_argument("--pictures", type=int, default=10, help="trajectories drawn (0: none)")
-    p.add_argument("--out", type=Path, default=None, help="JSON file (default: in the run)")
+    p.add_argument(
+        "--checkpoint", default="best", help="best | latest | N (ckpt-N.pt); default best"
+    )
+    p.add_argument("--episodes", type=int, default=100, help="test episodes (default 100)")
+    p.add_argument("--runs-dir", type=Path, default=Path("runs"), help="default runs")
+    p.add_argument(
+        "--pictures", type=int, default=10, help="trajectories drawn (default 10; 0: none)"
+    )
+    p.add_argument(
+        "--out", type=Path, default=None, help="JSON file (default RUN/heldout-CHECKPOINT.json)"
+    )
     return p
 
 

@@ -236,9 +236,11 @@ def _parser() -> argparse.ArgumentParser:
         "view beside the robot's camera) with a picture of the trajectories.",
     )
     p.add_argument("run", help="run id (a folder under --runs-dir)")
-    p.add_argument("--checkpoint", default="best", help="best | latest | N (ckpt-N.pt)")
-    p.add_argument("--episodes", type=int, default=3)
-    p.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    p.add_argument(
+        "--checkpoint", default="best", help="best | latest | N (ckpt-N.pt); default best"
+    )
+    p.add_argument("--episodes", type=int, default=3, help="episodes filmed (default 3)")
+    p.add_argument("--runs-dir", type=Path, default=Path("runs"), help="default runs")
     p.add_argument("--out", type=Path, default=None, help="default runs/RUN/play-CHECKPOINT")
     p.add_argument("--fps", type=float, default=None, help="default 2 (real time)")
     return p

@@ -440,9 +440,12 @@ def build(results: Path, cells_path: Path, out: Path) -> list[Path]:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="hddpg report", description=__doc__.split("\n\n")[0])
-    p.add_argument("results", nargs="?", type=Path, default=Path("docs/results"))
+    p.add_argument("results", nargs="?", type=Path, default=Path("docs/results"),
+                   help="folder of published runs (default docs/results)")  # fmt: skip
     p.add_argument("--cells", type=Path, default=None, help="default: RESULTS/cells.toml")
-    p.add_argument("--out", type=Path, default=Path("docs"))
+    p.add_argument("--out", type=Path, default=Path("docs"),
+                   help="where TABLE_5_2.md and img/ are written (default docs: the committed "
+                   "report is rewritten in place)")  # fmt: skip
     args = p.parse_args(argv)
     if not args.results.is_dir():
         raise ConfigError(f"report: {args.results} is not a folder")
