@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -67,6 +68,20 @@ def test_learner_figures_are_filed_by_family_at_the_update_count(tmp_path):
     assert points(acc, "learner/episodes") == [(0, 0.0), (10, 1.0), (20, 2.0)]
     assert points(acc, "health/alive.meta_fc1") == [(15, 0.75)]
     assert points(acc, "loss/meta_critic_loss")[-1] == (20, pytest.approx(0.2))
+
+
+def test_nan_and_infinite_values_leave_no_point_and_the_finite_ones_stay(tmp_path):
+    """A NaN loss or an infinite rate must not reach TensorBoard (it draws NaN as a gap
+    that hides the curve's scale and inf breaks its axis): no point at that step."""
+    board = Board(RunFolder(tmp_path, "r1"), "learner")
+    bad = (float("nan"), float("inf"), float("-inf"), np.float32("nan"), np.float64("inf"))
+    for step, value in enumerate(bad):
+        board.scalars(step, {"loss/critic": value, "learner/updates_per_s": 1.0 + step})
+    board.scalars(len(bad), {"loss/critic": 0.5})
+    board.close()
+    acc = read(tmp_path / "r1" / "tb" / "learner")
+    assert points(acc, "loss/critic") == [(len(bad), 0.5)]
+    assert points(acc, "learner/updates_per_s") == [(s, 1.0 + s) for s in range(len(bad))]
 
 
 def test_a_test_result_is_filed_at_its_global_episode_with_each_actors_score(tmp_path):

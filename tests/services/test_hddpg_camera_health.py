@@ -28,6 +28,7 @@ def final_health(config: str) -> dict[str, float]:
     return result.health()[-1]
 
 
+@pytest.mark.slow  # 2-6 min each on the 2-core machine
 @pytest.mark.timeout(900)
 def test_default_h_ddpg_keeps_its_shared_conv_and_meta_critic_alive():
     h = final_health("configs/default.toml")
@@ -39,6 +40,7 @@ def test_default_h_ddpg_keeps_its_shared_conv_and_meta_critic_alive():
     assert h["meta_q.advantage_spread"] > health.BLIND_BELOW / 10, h["meta_q.advantage_spread"]
 
 
+@pytest.mark.slow  # 2-6 min each on the 2-core machine
 @pytest.mark.timeout(900)
 def test_table_5_1_literal_l2_and_pixels_collapse_the_meta_critic():
     h = final_health("configs/hddpg_approach_object_table51.toml")
