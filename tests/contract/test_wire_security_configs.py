@@ -196,13 +196,12 @@ def test_access_control_lets_each_role_do_only_its_part(credentials, wait_until,
     sim_pub = sim.declare_publisher("hddpg/v1/acl/experience/sim-0")
     viewer_pub = viewer.declare_publisher("hddpg/v1/acl/experience/sim-0")
     wait_until(lambda: has_subscribers(sim_pub), what="the learner's subscription at the sim")
-    assert not has_subscribers(viewer_pub)  # the router hides the learner from a viewer
-    viewer.put("hddpg/v1/acl/experience/sim-0", b"from-viewer")  # and denies its put:
-    router_round_trip(viewer)  # the router has handled the viewer's put before it answers,
-    sim_pub.put(b"from-sim")  # so a delivered viewer put would reach the learner first
+    # the router hides the learner from a viewer (a viewer's put is then never even sent:
+    # that its put is denied is tested with a viewer told of the listener, below)
+    assert not has_subscribers(viewer_pub)
+    sim_pub.put(b"from-sim")
     experience = "hddpg/v1/acl/experience/sim-0"
-    seen = received_until(got, [(experience, b"from-sim")])
-    assert seen == [(experience, b"from-sim")]
+    assert received_until(got, [(experience, b"from-sim")]) == [(experience, b"from-sim")]
     sim_metrics = sim.declare_publisher("hddpg/v1/acl/metrics/sim/sim-0")
     wait_until(lambda: has_subscribers(sim_metrics), what="the viewer's subscription at the sim")
     sim_metrics.put(b"sim-metrics")
@@ -305,3 +304,70 @@ def test_the_forged_weights_check_sees_a_forgery_when_the_rules_let_it_through(
     """The check above can fail: with the sims' publish rule widened, the forgery arrives."""
     seen = forged_weights_attempt(credentials, opened, wait_until, edits)
     assert {payload for _, payload in seen} >= FORGED, seen
+
+
+# An attacker who knows a learner listens on experience: the router tells viewers of
+# experience subscribers, so a viewer's experience publisher matches and sends.
+TELL_VIEWERS_OF_EXPERIENCE_LISTENERS = (
+    '      {\n        id: "viewer asks",',
+    '      {\n        id: "viewer sees experience listeners",\n        permission: "allow",\n'
+    '        flows: ["egress"],\n        messages: ["declare_subscriber"],\n'
+    '        key_exprs: ["hddpg/v1/*/experience/*"],\n      },\n'
+    '      {\n        id: "viewer asks",',
+)
+VIEWERS_POLICY = (
+    '{ rules: ["viewer asks", "viewer receives"], subjects: ["viewers"] },',
+    '{ rules: ["viewer asks", "viewer receives", "viewer sees experience listeners"],\n'
+    '        subjects: ["viewers"] },',
+)
+# The mistake these tests must catch: the viewers' ingress rule also letting them put.
+LET_VIEWERS_PUT_EXPERIENCE = (
+    'messages: ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],\n'
+    '        key_exprs: ["hddpg/v1/*/metrics/**",',
+    'messages: ["put", "declare_subscriber", "declare_liveliness_subscriber",'
+    ' "liveliness_query"],\n'
+    '        key_exprs: ["hddpg/v1/*/experience/*", "hddpg/v1/*/metrics/**",',
+)
+VIEWER_KNOWS = (TELL_VIEWERS_OF_EXPERIENCE_LISTENERS, VIEWERS_POLICY)
+
+
+def viewer_experience_attempt(directory, opened, wait_until, edits):
+    """A viewer identity that knows the learner listens puts experience, by publisher and
+    by session put; returns what the learner received by the time the simulator's
+    experience, put only after the router has answered the viewer, has arrived."""
+    endpoint = acl_router(directory, opened, edits)
+    client_file = str(CONFIGS / "client_usrpwd.json5")
+    learner = opened.add(client(client_file, endpoint, "learner", "learner-secret"))
+    sim = opened.add(client(client_file, endpoint, "sim", "sim-secret"))
+    viewer = opened.add(client(client_file, endpoint, "viewer", "viewer-secret"))
+    experience = "hddpg/v1/acl/experience/sim-0"
+    got = queue.Queue()
+    learner.declare_subscriber("hddpg/v1/acl/experience/*", got.put)
+    sim_pub = sim.declare_publisher(experience)
+    viewer_pub = viewer.declare_publisher(experience)
+    wait_until(lambda: has_subscribers(sim_pub), what="the learner's subscription at the sim")
+    wait_until(lambda: has_subscribers(viewer_pub), what="the learner's subscription at the viewer")
+    viewer_pub.put(b"forged-by-viewer-publisher")  # a matched publisher: these are sent
+    viewer.put(experience, b"forged-by-viewer-put")
+    router_round_trip(viewer)  # the router has handled the viewer's puts: a forwarded one is
+    sim_pub.put(b"sim-experience")  # queued to the learner before this
+    return received_until(got, [(experience, b"sim-experience")])
+
+
+VIEWER_FORGED = {b"forged-by-viewer-publisher", b"forged-by-viewer-put"}
+
+
+def test_a_viewer_cannot_publish_experience_even_knowing_the_listener(
+    credentials, wait_until, opened
+):
+    seen = viewer_experience_attempt(credentials, opened, wait_until, VIEWER_KNOWS)
+    assert seen == [("hddpg/v1/acl/experience/sim-0", b"sim-experience")], seen
+
+
+def test_the_viewer_check_sees_a_forgery_when_the_rules_let_it_through(
+    credentials, wait_until, opened
+):
+    """The check above can fail: with the viewers' rule widened to put, the forgery arrives."""
+    edits = (*VIEWER_KNOWS, LET_VIEWERS_PUT_EXPERIENCE)
+    seen = viewer_experience_attempt(credentials, opened, wait_until, edits)
+    assert {payload for _, payload in seen} >= VIEWER_FORGED, seen
