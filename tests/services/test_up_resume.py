@@ -5,6 +5,8 @@ run; and the live view at 80 columns. No processes: tests/e2e/test_resume.py run
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +16,7 @@ from rich.console import Console
 from hddpg.errors import ConfigError
 from protocol.codec import encode
 from protocol.messages import EvalResult, Metrics
+from protocol.session import free_tcp_port
 from protocol.tap import TapItem
 from services.learner.checkpoint import save_checkpoint
 from services.runs import RunFolder
@@ -99,13 +102,27 @@ def test_no_usable_checkpoint_refuses_in_one_line_naming_the_files(tmp_path):
     for path in folder.checkpoints.glob("ckpt-*.pt"):
         path.write_bytes(np.random.default_rng(1).bytes(2000))
     before = {p.name: p.read_bytes() for p in folder.checkpoints.iterdir()}
+    info = folder.info.read_bytes()
+    # the whole command, as a user runs it: it could record a start (run.json) and start
+    # children (logs) once its router is open; refused first, it does neither
+    listen = f"tcp/127.0.0.1:{free_tcp_port()}"
+    r = subprocess.run(
+        [sys.executable, "-m", "services.up", "--run", "r", "--runs-dir", str(tmp_path),
+         "--zenoh-listen", listen, "--no-view"],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert folder.info.read_bytes() == info  # no start recorded, no stop either
+    assert len(json.loads(info)["starts"]) == 1
+    assert list(folder.logs.iterdir()) == []  # no child started
+    assert {p.name: p.read_bytes() for p in folder.checkpoints.iterdir()} == before
+    assert r.returncode == 2, r.stderr[-2000:]
+    (line,) = r.stderr.strip().splitlines()
+    assert line.startswith("hddpg: error: --run r: cannot resume: ")
+    assert "ckpt-000000000002.pt is 2000 bytes" in line and "ckpt-000000000001.pt" in line
+    # and before anything is opened: the refusal is Up's first step
     with pytest.raises(ConfigError) as refused:
         up("--run", "r", "--runs-dir", str(tmp_path))
-    message = str(refused.value)
-    assert "\n" not in message and message.startswith("--run r: cannot resume: ")
-    assert "ckpt-000000000002.pt is 2000 bytes" in message and "ckpt-000000000001.pt" in message
-    assert {p.name: p.read_bytes() for p in folder.checkpoints.iterdir()} == before
-    assert len(json.loads(folder.info.read_text())["starts"]) == 1  # no start recorded
+    assert f"hddpg: error: {refused.value}" == line
 
 
 def item(msg, key, t=0.0) -> TapItem:
