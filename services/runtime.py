@@ -306,6 +306,9 @@ class Service(ABC):
         return "stopped"
 
     def run(self) -> int:
+        from agents.common.device import cpu_settings
+
+        self.log.info("%s", cpu_settings())  # measured: a service that skipped configure_cpu
         session = open_service_session(self.ctx.session, self.stop, self.log)
         if session is None:
             self.release()

@@ -34,3 +34,21 @@ def configure_cpu(threads: int | None = None) -> None:
     if threads:
         torch.set_num_threads(threads)
     torch.set_flush_denormal(True)
+
+
+def flushes_subnormals() -> bool:
+    """Whether this thread flushes subnormal floats to zero now — measured (a float32
+    product of 1e-40 comes out 0), not remembered, so a process that skipped
+    ``configure_cpu`` says so."""
+    tiny = torch.full((1,), 1e-30, dtype=torch.float32) * 1e-10
+    return bool(tiny.item() == 0.0)
+
+
+def cpu_settings() -> str:
+    """The line every service logs at its start: its torch threads and the flush."""
+    flush = (
+        "subnormals flushed to zero"
+        if flushes_subnormals()
+        else "subnormals NOT flushed to zero (configure_cpu was not called)"
+    )
+    return f"torch threads {torch.get_num_threads()}, {flush}"
