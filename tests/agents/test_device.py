@@ -3,7 +3,7 @@ shows a DDPG learner on camera frames ~10x slower without it)."""
 
 import torch
 
-from agents.common.device import configure_cpu
+from agents.common.device import configure_cpu, cpu_settings, flushes_subnormals
 
 
 def _survives(x: float) -> bool:
@@ -24,3 +24,13 @@ def test_configure_cpu_flushes_subnormals_and_sets_threads():
     finally:
         torch.set_flush_denormal(False)
         torch.set_num_threads(threads)
+
+
+def test_the_flush_is_measured_not_remembered():
+    try:
+        configure_cpu(None)
+        assert flushes_subnormals() and "subnormals flushed to zero" in cpu_settings()
+        torch.set_flush_denormal(False)
+        assert not flushes_subnormals() and "NOT flushed" in cpu_settings()
+    finally:
+        torch.set_flush_denormal(False)
