@@ -16,6 +16,7 @@ import sys
 from collections.abc import Sequence
 from typing import NamedTuple
 
+from hddpg.config import did_you_mean
 from hddpg.entry import Main, run_entry
 
 __all__ = ["COMMANDS", "Command", "main", "resolve", "run_entry"]
@@ -76,6 +77,12 @@ def _params(argv: list[str] | None) -> int:
 
 def _runs(argv: list[str] | None) -> int:
     from services.overview import main
+
+    return main(argv)
+
+
+def _diff(argv: list[str] | None) -> int:
+    from services.config_diff import main
 
     return main(argv)
 
@@ -147,6 +154,7 @@ COMMANDS: dict[str, Command] = {
     "play": Command(_play, "film a run's saved policy: MP4 of top view and camera, trajectories"),
     "params": Command(_params, "print the parameter-count table against the thesis's figures"),
     "runs": Command(_runs, "runs at a glance: status, episodes, best test, checkpoint, age"),
+    "diff": Command(_diff, "the config keys where two runs differ, with both values"),
     "board": Command(_board, "TensorBoard (this machine only) on the runs folder or on some runs"),
     "up": Command(_up, "run an experiment: router, learner, simulators, evaluator, live view"),
     "sweep": Command(_sweep, "run one arm once per seed, N at a time, resumable; then report it"),
@@ -171,6 +179,15 @@ def _group(word: str) -> str | None:
     """``word`` if it is the first word of two-word commands and no command itself."""
     grouped = any(k.startswith(f"{word} ") for k in COMMANDS)
     return word if grouped and word not in COMMANDS else None
+
+
+def _unknown(argv: Sequence[str]) -> str:
+    """``unknown command 'evl' (did you mean 'eval'?)``: the word that is no command —
+    the first, or the second after a group word (``protocol shwo``) — and the closest."""
+    group = _group(argv[0])
+    word = f"{group} {argv[1]}" if group is not None and len(argv) > 1 else argv[0]
+    words = sorted({*COMMANDS, *(k.split()[0] for k in COMMANDS)})
+    return f"unknown command {word!r}{did_you_mean(word, words)}"
 
 
 def _version() -> str:
@@ -203,10 +220,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if group is not None and argv[1:2] in ([], ["-h"], ["--help"]):
             print(_usage(group))  # `hddpg protocol`: its commands
             return 0
-        print(
-            f"hddpg: error: unknown command {' '.join(argv[:2])!r}\n\n{_usage(group)}",
-            file=sys.stderr,
-        )
+        print(f"hddpg: error: {_unknown(argv)}\n\n{_usage(group)}", file=sys.stderr)
         return 2
     sys.argv[0] = f"hddpg {name}"
     return run_entry(COMMANDS[name].main, rest)

@@ -232,12 +232,17 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--checkpoint",
         default="best",
-        help="best | latest (the tested policies) | final (the newest learner checkpoint) | N",
+        help="best | latest (the tested policies) | final (the newest learner checkpoint) | N "
+        "(ckpt-N.pt); default best",
     )
-    p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--runs-dir", type=Path, default=Path("runs"))
-    p.add_argument("--pictures", type=int, default=10, help="trajectories drawn (0: none)")
-    p.add_argument("--out", type=Path, default=None, help="JSON file (default: in the run)")
+    p.add_argument("--episodes", type=int, default=100, help="test episodes (default 100)")
+    p.add_argument("--runs-dir", type=Path, default=Path("runs"), help="default runs")
+    p.add_argument(
+        "--pictures", type=int, default=10, help="trajectories drawn (default 10; 0: none)"
+    )
+    p.add_argument(
+        "--out", type=Path, default=None, help="JSON file (default RUN/heldout-CHECKPOINT.json)"
+    )
     return p
 
 

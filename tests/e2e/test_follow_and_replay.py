@@ -7,6 +7,7 @@ filming its saved policy."""
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import re
@@ -61,7 +62,8 @@ def finished_run(tmp_path_factory):
     try:
         folder = runs / run
         wait_for(lambda: list((folder / "checkpoints").glob("ckpt-*.pt")), 180, "a checkpoint")
-        while_running = json.loads(hddpg("runs", str(runs), "--json").stdout.splitlines()[0])
+        listed = hddpg("runs", "--runs-dir", str(runs), "--json")
+        while_running = json.loads(listed.stdout.splitlines()[0])
         rc = up.wait(timeout=300)
     finally:
         if up.poll() is None:
@@ -70,6 +72,10 @@ def finished_run(tmp_path_factory):
         watcher.close()
     assert rc == 0, log.read_text()[-3000:]
     assert "episodes done" in log.read_text()  # it stopped by itself at the target
+    assert f"2 simulators, until {TARGET} episodes" in log.read_text()
+    last = log.read_text().splitlines()[-1]
+    assert last.startswith("hddpg up: finished: ") and f"of {TARGET} episodes done" in last
+    assert "resume with" not in log.read_text()  # it finished: nothing to resume
     assert processes_of(run) == []
     return {"run": run, "runs": runs, "folder": folder, "watcher": watcher,
             "while_running": while_running, "tmp": tmp}  # fmt: skip
@@ -136,6 +142,11 @@ def test_tensorboard_files_hold_what_the_run_published_tested_and_logged(finishe
     # evaluator: every line of eval.jsonl at its global episode
     evaluator = scalars(folder / "tb" / "evaluator")
     results = [json.loads(x) for x in (folder / "eval.jsonl").read_text().splitlines()]
+    # eval.csv beside it, written by the evaluator process: the same tests, one row each
+    table = list(csv.DictReader((folder / "eval.csv").open()))
+    assert [(int(r["global_episode"]), r["kind"]) for r in table] == [
+        (r["global_episode"], r["kind"]) for r in results
+    ]
     compound = [r for r in results if r["kind"] == "compound"]
     basic = [r for r in results if r["kind"] == "basic"]
     assert compound and basic
@@ -194,13 +205,18 @@ def test_runs_lists_the_run_running_then_finished_beside_a_published_one(finishe
 
     # a finished run beside one copied from docs/results (no checkpoints: done >= last test)
     shutil.copytree("docs/results/cam3-seed0", runs / "cam3-seed0")
-    out = hddpg("runs", str(runs), "--json")
+    out = hddpg("runs", "--runs-dir", str(runs), "--json")
     assert out.returncode == 0, out.stderr
     rows = {r["run"]: r for r in map(json.loads, out.stdout.splitlines())}
     assert set(rows) == {run, "cam3-seed0"}
     mine = rows[run]
     newest = max(int(p.name[5:17]) for p in (folder / "checkpoints").glob("ckpt-*.pt"))
     results = [json.loads(x) for x in (folder / "eval.jsonl").read_text().splitlines()]
+    # eval.csv beside it, written by the evaluator process: the same tests, one row each
+    table = list(csv.DictReader((folder / "eval.csv").open()))
+    assert [(int(r["global_episode"]), r["kind"]) for r in table] == [
+        (r["global_episode"], r["kind"]) for r in results
+    ]
     best = max((r for r in results if r["kind"] == "compound"),
                key=lambda r: (r["success_rate"], -r["global_episode"]))  # fmt: skip
     assert (mine["algorithm"], mine["scenario"], mine["status"]) == (
@@ -216,7 +232,7 @@ def test_runs_lists_the_run_running_then_finished_beside_a_published_one(finishe
     )  # fmt: skip
     assert (old["best_value"], old["best_episode"], old["checkpoint"]) == (1.0, 800, None)
 
-    table = hddpg("runs", str(runs))
+    table = hddpg("runs", "--runs-dir", str(runs))
     assert table.returncode == 0, table.stderr
     line = next(x for x in table.stdout.splitlines() if run in x)
     best_cell = f"{best['success_rate']:.0%} @ {best['global_episode']}"
