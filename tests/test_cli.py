@@ -79,4 +79,4 @@ def test_every_option_of_the_offline_commands_says_its_default(name, capsys):
         assert "default" in block, (option, block)
     assert "``" not in text and "2e75a52" not in text  # no developer notes
     if name == "report":
-        assert "default docs/results" in text and "default docs" in blocks["--out"]
+        assert "default: docs/results" in text and "default: report/" in blocks["--out"]

@@ -664,11 +664,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cells", type=Path, default=None, help="default: RESULTS/cells.toml")
     p.add_argument(
         "--runs", nargs="+", default=(), metavar="RUN",
-        help="report on these runs (ids under RESULTS, or paths), grouped by configuration",
+        help="report on these runs (ids under RESULTS, or paths), grouped by configuration "
+        "(default: the cells of cells.toml)",
     )  # fmt: skip
     p.add_argument(
         "--by", choices=("config", "cell"), default="config",
-        help="--runs grouped by algorithm, scenario and config settings, or by cell only",
+        help="--runs grouped by algorithm, scenario and config settings, or by cell only "
+        "(default config)",
     )  # fmt: skip
     p.add_argument(
         "--out", type=Path, default=Path("report"),
