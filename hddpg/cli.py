@@ -167,9 +167,11 @@ def _group(word: str) -> str | None:
 
 
 def _version() -> str:
+    """``0.1.0 (commit <sha>[-dirty])``: which code this is, not only which release."""
     from hddpg import __version__
+    from hddpg.provenance import describe_commit
 
-    return __version__
+    return f"{__version__} (commit {describe_commit()})"
 
 
 def resolve(argv: Sequence[str]) -> tuple[str, list[str]]:

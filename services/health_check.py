@@ -21,6 +21,7 @@ from typing import Any
 from agents.common import health
 from agents.common.device import configure_cpu
 from hddpg.errors import ConfigError
+from hddpg.provenance import provenance
 from services.config import load_experiment
 from services.learner.checkpoint import load_newest
 from services.learner.core import PROBE_STATES
@@ -38,7 +39,8 @@ def checkpoint_health(folder: RunFolder) -> dict[str, Any]:
         raise ConfigError(
             f"health: run {folder.run_id!r} has no checkpoint in {folder.checkpoints}"
         )
-    loop = InProcessLoop(load_experiment(folder.config))
+    exp = load_experiment(folder.config)
+    loop = InProcessLoop(exp)
     try:
         core = loop.core
         core.restore(ckpt.state, ckpt.replay)
@@ -56,6 +58,7 @@ def checkpoint_health(folder: RunFolder) -> dict[str, Any]:
         "probe": probe,
         **values,
         "warnings": health.warnings(values),
+        "provenance": provenance(exp.source, exp.run.seed),
     }
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -145,7 +146,10 @@ def test_a_start_refused_once_the_config_is_read_leaves_no_run_folder(runs):
 
 def test_version_the_protocol_group_and_the_router_help():
     r = hddpg("--version")
-    assert r.returncode == 0 and r.stdout.strip() == "hddpg 0.1.0"
+    assert r.returncode == 0
+    assert re.fullmatch(
+        r"hddpg 0\.1\.0 \(commit ([0-9a-f]{40}(-dirty)?|unknown, .+)\)", r.stdout.strip()
+    )
     r = hddpg("protocol")
     assert r.returncode == 0 and "unknown command" not in r.stderr
     for sub in ("protocol check", "protocol router", "protocol show"):

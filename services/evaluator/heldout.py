@@ -14,7 +14,9 @@ exploration, and reports what a reviewer needs to trust it:
 - for h-DDPG, what each skill does alone: its mean action and the speed and yaw rate it
   drives (``skill_motions``);
 
-as JSON (``runs/<run>/heldout-<which>.json``, or ``--out``) and a picture of the first
+as JSON (``runs/<run>/heldout-<which>.json``, or ``--out``, with the ``provenance`` of the
+code that ran the test: commit, versions, machine, the run's config hash and seed; the
+policy's own, from training, is under ``policy``) and a picture of the first
 ``--pictures`` trajectories (``.png`` beside it).
 
 ``--checkpoint best`` is the policy of the run's best periodic test, ``latest`` that of
@@ -37,6 +39,7 @@ import numpy as np
 
 from hddpg.errors import ConfigError
 from hddpg.machine import describe_machine
+from hddpg.provenance import provenance
 from services.runs import RunFolder
 
 Z95 = 1.959963984540054
@@ -285,6 +288,7 @@ def main(argv: list[str] | None = None) -> int:
         "seeds": f"derive_seed({exp.run.seed}, 'heldout', j), j = 0..{args.episodes - 1}",
         "wall_s": round(time.monotonic() - t0, 1),
         "machine": describe_machine(),
+        "provenance": provenance(exp.source, exp.run.seed),
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=1) + "\n")

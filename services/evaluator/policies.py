@@ -46,8 +46,12 @@ def _atomic_json(path: Path, obj: Any) -> None:
 class PolicyKeeper:
     """Keeps the latest and the best tested weights of one kind of test."""
 
-    def __init__(self, folder: Path, kind: str) -> None:
+    def __init__(
+        self, folder: Path, kind: str, *, provenance: Mapping[str, Any] | None = None
+    ) -> None:
         self.folder, self.kind = folder, kind
+        self.provenance = provenance
+        """Written into each ``.json`` beside the weights (``hddpg.provenance``)."""
         best = self.folder / "best.json"
         self.best: tuple[float, float] | None = None
         if best.is_file():
@@ -69,6 +73,8 @@ class PolicyKeeper:
             "success_rate": result.success_rate,
             "reward_mean": result.reward_mean,
         }
+        if self.provenance is not None:
+            info["provenance"] = dict(self.provenance)
         _atomic_savez(self.folder / "latest.npz", weights)
         _atomic_json(self.folder / "latest.json", info)
         s = score(result)

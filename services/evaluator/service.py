@@ -4,7 +4,9 @@ training episodes (``[evaluator]``), in its own environment, without exploration
 It follows ``learner/status`` for the global episode count (``LearnerStatus.episodes``)
 and ``weights`` (newest valid version; refused ones counted by reason), and for each due
 evaluation publishes the basic and/or compound EvalResult on ``eval/<instance>``,
-appends it to ``runs/<run>/eval.jsonl`` and redraws ``plots/learning_curves.png``. The
+appends it to ``runs/<run>/eval.jsonl`` (its JSON wire form with this process's
+``provenance`` added: commit, versions, machine, config hash, seed) and redraws
+``plots/learning_curves.png``. The
 learner turns each basic result's per-actor reward per action into σ_g (eq 5.3) for the
 simulators.
 
@@ -16,6 +18,7 @@ skipped: the next test is at the next multiple of N.
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from collections import deque
@@ -26,6 +29,7 @@ import zenoh
 from agents.common.device import configure_cpu
 from agents.common.weights import export_weights
 from agents.registry import algorithm
+from hddpg.provenance import provenance
 from protocol.codec import encode
 from protocol.messages import EvalResult, LearnerStatus
 from protocol.streams import declare_alive, declare_publisher, has_subscribers
@@ -92,8 +96,10 @@ class EvaluatorService(Service):
         self.unsent: deque[bytes] = deque(maxlen=UNSENT_RESULTS)
         """Results (in eval.jsonl already) not yet published: no learner subscribed."""
         self.tasks = [exp.spec.task_names.index(t) for t in exp.basic_tasks()]
+        self.provenance = provenance(exp.source, exp.run.seed)
+        """Where this evaluator's results come from: in every eval.jsonl line and policy."""
         kind = "compound" if exp.test_compound else "basic"
-        self.keeper = PolicyKeeper(ctx.folder.policies, kind)
+        self.keeper = PolicyKeeper(ctx.folder.policies, kind, provenance=self.provenance)
         self.board = Board.of_service(ctx)
         """TensorBoard files: each test result at its global episode (services/board.py)."""
 
@@ -180,7 +186,7 @@ class EvaluatorService(Service):
             data = encode(result, exp.limits)
             self.unsent.append(data)
             with self.ctx.folder.eval_log.open("ab") as f:
-                f.write(data + b"\n")
+                f.write(eval_line(data, self.provenance))
             self.last[result.kind] = result
             self.board.scalars(result.global_episode, eval_scalars(result, exp.basic_tasks()))
             log.info("%s", describe(result))
@@ -232,6 +238,14 @@ class EvaluatorService(Service):
             **self.rejects.as_counters("rejected"),
         }
         self.metrics.publish(counters, gauges)
+
+
+def eval_line(data: bytes, record: dict[str, Any]) -> bytes:
+    """One line of eval.jsonl: an EvalResult's JSON wire form with ``provenance`` added
+    (the wire message itself stays as PROTOCOL.md has it)."""
+    obj = json.loads(data)
+    obj["provenance"] = record
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode() + b"\n"
 
 
 def status_episodes(status: LearnerStatus | None) -> int | None:

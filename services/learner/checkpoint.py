@@ -9,8 +9,10 @@ A checkpoint is up to three files in ``checkpoints/``:
 ``ckpt-<n>.replay.npz``
     replay as plain arrays, with replay saving on (``np.load(allow_pickle=False)``).
 ``ckpt-<n>.manifest.json``
-    written last: the size and SHA-256 of each file above, and the checkpoint's totals
-    (episodes, updates, weights version) for tools that must not load torch.
+    written last: the size and SHA-256 of each file above, the checkpoint's totals
+    (episodes, updates, weights version) for tools that must not load torch, and the
+    ``provenance`` of the learner that wrote it (commit, versions, machine, config hash,
+    seed: ``hddpg.provenance``).
 
 Atomicity: each file is written to a temporary name in the same folder, flushed and
 fsynced, then renamed over its final name (``os.replace`` is atomic on POSIX), replay
@@ -177,9 +179,12 @@ def save_checkpoint(
     replay: Mapping[str, np.ndarray] | None = None,
     keep: int = 2,
     protect: Collection[Path] = (),
+    provenance: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write the next checkpoint atomically (replay, .pt, then its manifest) and delete
-    the checkpoints older than the newest ``keep`` complete ones, except ``protect``."""
+    the checkpoints older than the newest ``keep`` complete ones, except ``protect``.
+    ``provenance`` (``hddpg.provenance``: the code, packages, machine, config and seed
+    that produced the state) goes into the manifest under ``"provenance"``."""
     folder.mkdir(parents=True, exist_ok=True)
     existing = stored_checkpoints(folder)
     new = Stored(folder, existing[0].sequence + 1 if existing else 1)
@@ -197,6 +202,8 @@ def save_checkpoint(
         "files": {p.name: {"bytes": p.stat().st_size, "sha256": sha256_of(p)} for p in written},
         "totals": _totals(state),
     }
+    if provenance is not None:
+        manifest["provenance"] = dict(provenance)
     text = (json.dumps(manifest, indent=1) + "\n").encode()
     _atomic(new.manifest_path, lambda f: (f.write(text), _pause_for_tests()))
     _fsync_dir(folder)

@@ -35,6 +35,7 @@ import zenoh
 from agents.common import health
 from agents.common.device import configure_cpu
 from hddpg.errors import HddpgError
+from hddpg.provenance import provenance
 from protocol.codec import encode
 from protocol.errors import ProtocolError
 from protocol.messages import (
@@ -96,6 +97,8 @@ class LearnerService(Service):
         self.rejected_experience = Rejects(log, "experience")
         self.rejected_eval = Rejects(log, "eval result")
         self.reservation = VersionReservation(ctx.folder.checkpoints / "reserved.json")
+        self.provenance = provenance(exp.source, exp.run.seed)
+        """Where this learner's checkpoints come from (each manifest's ``provenance``)."""
         self.republish_restored = False
         self.weights_published = 0
         self.checkpoints_written = 0
@@ -454,6 +457,7 @@ class LearnerService(Service):
             replay=replay,
             keep=self.settings.keep_checkpoints,
             protect=self.damaged,
+            provenance=self.provenance,
         )
         self.checkpoints_written += 1
         self._next_checkpoint = time.monotonic() + self.settings.checkpoint_every_s
