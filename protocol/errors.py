@@ -34,3 +34,19 @@ class ProtocolError(HddpgError, ValueError):
 
 class SessionError(HddpgError):
     """A Zenoh session could not be built or opened (bad config file, endpoint in use)."""
+
+
+class EndpointInUseError(SessionError):
+    """A session could not listen on ``endpoint``: something else listens there already."""
+
+    def __init__(self, endpoint: str) -> None:
+        self.endpoint = endpoint
+        super().__init__(
+            f"cannot listen on {endpoint}: {port_of(endpoint)} is in use (another run?)"
+        )
+
+
+def port_of(endpoint: str) -> str:
+    """``port 7447`` of ``tcp/127.0.0.1:7447`` (the endpoint itself if it has none)."""
+    port = endpoint.split("#", 1)[0].split("?", 1)[0].rpartition(":")[2]
+    return f"port {port}" if port.isdigit() else endpoint

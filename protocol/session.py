@@ -14,6 +14,7 @@ strangers by accident, and CI machines often have no multicast at all.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import os
 import socket
@@ -24,7 +25,7 @@ from typing import Literal
 import zenoh
 
 from hddpg.errors import ConfigError
-from protocol.errors import SessionError
+from protocol.errors import EndpointInUseError, SessionError
 
 Mode = Literal["peer", "client", "router"]
 MODES: tuple[str, ...] = ("peer", "client", "router")
@@ -137,7 +138,52 @@ def open_session(cfg: SessionConfig) -> zenoh.Session:
     try:
         return zenoh.open(conf)
     except zenoh.ZError as e:
+        if "Address already in use" in str(e):  # one line, not Zenoh's Rust source paths
+            busy = [ep for ep in cfg.listen if port_in_use(ep)] or list(cfg.listen[:1])
+            if busy:
+                raise EndpointInUseError(busy[0]) from None
         raise SessionError(f"cannot open a Zenoh session ({cfg.describe()}): {e}") from None
+
+
+def _tcp_address(endpoint: str) -> tuple[int, str, int] | None:
+    """(address family, host, port) of a ``tcp/`` or ``tls/`` endpoint, else None."""
+    proto, _, rest = endpoint.partition("/")
+    host, _, port = rest.split("#", 1)[0].split("?", 1)[0].rpartition(":")
+    if proto not in ("tcp", "tls") or not port.isdigit() or not host:
+        return None
+    if host.startswith("[") and host.endswith("]"):
+        return socket.AF_INET6, host[1:-1], int(port)
+    return socket.AF_INET, host, int(port)
+
+
+def port_in_use(endpoint: str) -> bool:
+    """Whether a listener on ``endpoint`` would fail because its port is taken (a bind
+    tried and undone at once; False for what is not TCP or cannot be resolved here)."""
+    address = _tcp_address(endpoint)
+    if address is None or address[2] == 0:
+        return False
+    family, host, port = address
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as Zenoh's listener does
+        try:
+            s.bind((host, port))
+        except OSError as e:
+            return e.errno == errno.EADDRINUSE
+    return False
+
+
+def with_free_port(endpoint: str) -> str:
+    """``endpoint`` on a port free right now, same protocol and host (a loopback TCP
+    endpoint for what is not TCP)."""
+    address = _tcp_address(endpoint)
+    if address is None:
+        return loopback_endpoint()
+    family, host, _ = address
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        port = s.getsockname()[1]
+    proto, _, rest = endpoint.partition("/")
+    return f"{proto}/{rest.split('#', 1)[0].split('?', 1)[0].rpartition(':')[0]}:{port}"
 
 
 def _unset(conf: zenoh.Config, key: str) -> bool:

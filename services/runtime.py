@@ -44,6 +44,7 @@ from protocol.session import (
 )
 from protocol.streams import declare_publisher, decode_sample
 from services.config import Experiment, load_experiment
+from services.runlock import RunLock, lock_service, stop_with_parent
 from services.runs import RunFolder
 
 M = TypeVar("M", bound=Message)
@@ -204,11 +205,18 @@ def service_main(
     build: Callable[[ServiceContext, StopSignal], Service],
     *,
     default_instance: str = "0",
-    create_folder: bool = True,
+    lock_role: str | None = None,
+    check: Callable[[ServiceContext], None] | None = None,
     add_arguments: Callable[[argparse.ArgumentParser], None] | None = None,
 ) -> int:
     """The ``main`` of ``python -m services.<service>``: arguments, signals, run.
-    ``add_arguments`` adds the service's own options; they reach it as ``ctx.options``."""
+
+    ``add_arguments`` adds the service's own options; they reach it as ``ctx.options``.
+    ``check`` refuses what would fail once started (a device that is not there) before
+    anything is written. A service that writes the run folder names its ``lock_role``
+    (``services.runlock``): it takes that lock, or finds its parent ``hddpg up`` holds it,
+    before it makes the folder, and is refused in one line while another process holds
+    it. A child of ``hddpg up`` stops when ``up`` dies."""
     parser = argparse.ArgumentParser(prog=f"hddpg {service}", description=description)
     add_service_arguments(parser, default_instance=default_instance)
     if add_arguments is not None:
@@ -216,10 +224,28 @@ def service_main(
     args = parser.parse_args(argv)
     check_log_level(args.log_level)  # before anything starts
     stop = StopSignal().install()
+    stop_with_parent(stop.set)
     ctx = replace(service_context(service, args), options=vars(args))
-    if create_folder:
+    if check is not None:
+        check(ctx)
+    lock: RunLock | None = None
+    if lock_role is not None:
+        lock = lock_service(
+            ctx.folder, lock_role, service=service, endpoint=endpoint_of(ctx.session)
+        )
+        for note in lock.taken_over if lock is not None else ():
+            logging.getLogger(service).warning("%s", note)
         ctx.folder.create(ctx.experiment.source)
-    return int(build(ctx, stop).run())
+    try:
+        return int(build(ctx, stop).run())
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def endpoint_of(cfg: SessionConfig) -> str | None:
+    """The Zenoh endpoint a service is reached through (what a refusal names)."""
+    return next(iter(cfg.connect or cfg.listen), None)
 
 
 OPEN_RETRY_S = (0.25, 2.0)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import json
 import math
 import os
@@ -39,14 +40,26 @@ from agents.common import health_report as health
 from hddpg.config import load_toml
 from hddpg.errors import ConfigError
 from hddpg.logs import check_log_level
+from hddpg.provenance import provenance
+from protocol.errors import EndpointInUseError, port_of
 from protocol.keys import Keys, validate_name
-from protocol.session import LOCAL_ROUTER, SessionConfig, open_session
+from protocol.session import (
+    LOCAL_ROUTER,
+    SessionConfig,
+    loopback_endpoint,
+    open_session,
+    port_in_use,
+    with_free_port,
+)
 from protocol.tap import Tap, TapItem
 from services.config import Experiment, experiment_from_mapping, load_experiment
 from services.learner.checkpoint import select
-from services.runs import RunFolder
+from services.runlock import ROLES, RunLock, probe
+from services.runs import RunFolder, unusable
 
 DEFAULT_LISTEN = LOCAL_ROUTER
+AUTO = "auto"
+"""``--zenoh-listen auto``: a free loopback port, recorded in run.json for the resume."""
 DEFAULT_RUNS_DIR = "runs"
 SERVICES = ("learner", "sim", "evaluator")
 
@@ -64,8 +77,12 @@ class Child:
     def name(self) -> str:
         return f"{self.service}-{self.instance}"
 
-    def start(self) -> None:
+    def start(self, lock: RunLock | None = None) -> None:
+        """Start it; with ``lock`` it inherits the run's locks (services.runlock): they
+        stay held while it lives, and it stops when ``up`` dies."""
         self.log.parent.mkdir(parents=True, exist_ok=True)
+        env = None if lock is None else {**os.environ, **lock.child_env()}
+        fds = () if lock is None else tuple(lock.fds.values())
         with self.log.open("ab") as out:
             self.process = subprocess.Popen(
                 self.command,
@@ -73,6 +90,8 @@ class Child:
                 stdout=out,
                 stderr=subprocess.STDOUT,
                 start_new_session=True,  # its own process group: Ctrl-C reaches `up` only
+                env=env,
+                pass_fds=fds,
             )
 
     def poll(self) -> int | None:
@@ -345,6 +364,38 @@ def resolve_run(args: argparse.Namespace) -> tuple[Experiment, RunFolder, bool]:
     return exp, RunFolder(root, args.run or new_run_id(exp, root)), False
 
 
+def checkpoint_files(folder: RunFolder) -> list[tuple[str, int, int]]:
+    """(name, size, mtime) of each file in the checkpoints folder: what the resume's
+    check saw, compared again once the run's lock is held."""
+    if not folder.checkpoints.is_dir():
+        return []
+    return sorted(
+        (p.name, st.st_size, st.st_mtime_ns)
+        for p in folder.checkpoints.iterdir()
+        if p.is_file() and (st := p.stat())
+    )
+
+
+def check_writable(folder: RunFolder) -> None:
+    """``ConfigError`` (the runs folder's one line) unless ``folder`` can be made and
+    written: checked on the nearest folder that exists, so nothing is created."""
+    path = folder.path
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    if not path.is_dir():
+        raise unusable(folder.root, NotADirectoryError(errno.ENOTDIR, "Not a directory", str(path)))
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise unusable(folder.root, PermissionError(errno.EACCES, "Permission denied", str(path)))
+
+
+def port_refusal(endpoint: str) -> ConfigError:
+    """The one line for a router endpoint that is taken: what to do instead."""
+    return ConfigError(
+        f"{port_of(endpoint)} is in use (another run?): pass --zenoh-listen auto or "
+        f"another tcp/127.0.0.1:PORT"
+    )
+
+
 def last_start(info: dict[str, Any]) -> dict[str, Any]:
     """The newest start record of a run's ``run.json`` ({} if none)."""
     starts = info.get("starts")
@@ -376,16 +427,30 @@ class Up:
     def __init__(self, args: argparse.Namespace) -> None:
         self.args = args
         self.exp, self.folder, self.resumed = resolve_run(args)
+        if self.resumed:
+            probe(self.folder)  # a live writer: refused before anything is read or written
         previous = last_start(self.folder.read_info()) if self.resumed else {}
+        self.previous = previous
         self.target = _first(args.episodes, _positive_int(previous.get("episodes")),
                              self.exp.episodes)  # fmt: skip
         self.sims = _first(args.sims, started_sims(previous), self.exp.sim.count)
         endpoint = previous.get("endpoint")
-        self.listen = _first(args.listen, endpoint if isinstance(endpoint, str) else None,
-                             DEFAULT_LISTEN)  # fmt: skip
+        recorded = endpoint if isinstance(endpoint, str) else None
+        self.listen = _first(args.listen, recorded, DEFAULT_LISTEN)
+        """Where the router listens: ``auto`` until ``run`` picks the port."""
+        self.listen_picked = args.listen == AUTO or (
+            args.listen is None and recorded is not None and previous.get("endpoint_auto") is True
+        )
+        """Whether the endpoint is one ``up`` picked (not to be repeated in the hint)."""
+        self.fallback: str | None = None
+        """Why a taken port may be replaced by a free one (the default, or the resumed
+        run's last endpoint); None: an endpoint given by hand, refused when taken."""
+        if args.listen is None:
+            self.fallback = "its last endpoint" if recorded is not None else "the default"
         self.notes: list[str] = []
         """Lines to show before starting: the damaged checkpoints a resume falls back from."""
         self.finished: str | None = None
+        self.checked: list[tuple[str, int, int]] = []
         if self.resumed:
             self._check_checkpoints(previous)
         self.keys = Keys(self.folder.run_id)
@@ -394,10 +459,13 @@ class Up:
         self.children: list[Child] = []
         self.state = LiveState()
         self.started = time.monotonic()
+        self.lock: RunLock | None = None
 
     def _check_checkpoints(self, previous: dict[str, Any]) -> None:
         """What the learner will resume from, known before anything starts: refuse when
         no checkpoint is usable, note the damaged ones passed over, see if it is done."""
+        self.notes = []
+        self.checked = checkpoint_files(self.folder)
         replay = self.exp.learner.checkpoint_replay and not self.args.no_replay
         found = select(self.folder.checkpoints, replay=replay)
         if found.found and found.chosen is None:
@@ -415,6 +483,7 @@ class Up:
             done = found.manifest.get("totals", {}).get("episodes")
         elif found.chosen is not None:  # a checkpoint from before manifests
             done = previous.get("episodes_done")
+        self.finished = None
         if isinstance(done, int) and done >= self.target:
             self.finished = (
                 f"hddpg up: run {self.folder.run_id} is finished ({done} of {self.target} "
@@ -423,11 +492,12 @@ class Up:
             )
 
     def resume_command(self) -> str:
-        """The command that resumes this run (its runs folder and endpoint if not default)."""
+        """The command that resumes this run (its runs folder and endpoint if not default;
+        an endpoint ``up`` picked comes back from run.json by itself)."""
         cmd = f"hddpg up --run {self.folder.run_id}"
         if Path(self.folder.root) != Path(DEFAULT_RUNS_DIR):
             cmd += f" --runs-dir {self.folder.root}"
-        if self.listen != DEFAULT_LISTEN:
+        if self.listen not in (DEFAULT_LISTEN, AUTO) and not self.listen_picked:
             cmd += f" --zenoh-listen {self.listen}"
         return cmd
 
@@ -438,24 +508,84 @@ class Up:
         self.stopped_by.append(signal.Signals(signum).name)
         self.stop.set()
 
+    def preflight(self) -> None:
+        """What would make a child exit at once, refused before anything is created:
+        the learner's device, a runs folder that cannot be written, an endpoint given by
+        hand that is taken (the config was checked when it was read)."""
+        from agents.common.device import select_device
+
+        select_device(self.exp.learner.device)  # ConfigError: "... CUDA is not available"
+        check_writable(self.folder)
+        if self.fallback is None and self.listen != AUTO and port_in_use(self.listen):
+            raise port_refusal(self.listen)
+
+    def open_router(self) -> tuple[Any, str | None]:
+        """The router session and, when its endpoint was not the one planned, why (the
+        default's or the resumed run's port taken: a free one picked instead)."""
+        planned, note = self.listen, None
+        if planned == AUTO:
+            self.listen = loopback_endpoint()
+        elif port_in_use(planned):
+            if self.fallback is None:
+                raise port_refusal(planned)
+            self.listen, self.listen_picked = with_free_port(planned), True
+            taken = (
+                f"{port_of(planned)} is taken, by another run?"
+                if self.fallback == "the default"
+                else f"its last endpoint {planned} is taken"
+            )
+            note = f"{taken}: picked a free one"
+        for _ in range(3):  # a port found free can be taken before the router binds it
+            try:
+                return open_session(SessionConfig(mode="router", listen=(self.listen,))), note
+            except EndpointInUseError:
+                if not self.listen_picked and planned != AUTO:
+                    raise port_refusal(self.listen) from None
+                self.listen = with_free_port(self.listen)
+        raise port_refusal(self.listen)
+
     def run(self) -> int:
-        args, exp, folder = self.args, self.exp, self.folder
         if self.finished is not None:
             print(self.finished, file=sys.stderr)
             return 1
-        for note in self.notes:
-            print(note, file=sys.stderr, flush=True)
+        self.preflight()
+        try:
+            return self._run()
+        finally:
+            if self.lock is not None:
+                self.lock.release()
+
+    def _take_lock(self) -> None:
+        """The run's locks (every role: services.runlock), and the notes of a stale one."""
+        self.lock = RunLock.acquire(self.folder, ROLES, service="up", endpoint=self.listen)
+        self.notes += [f"hddpg up: {note}" for note in self.lock.taken_over]
+
+    def _run(self) -> int:
+        args, exp, folder = self.args, self.exp, self.folder
+        if self.resumed:
+            self._take_lock()
+            if checkpoint_files(folder) != self.checked:  # changed since the check: again
+                self._check_checkpoints(self.previous)
+                if self.finished is not None:
+                    print(self.finished, file=sys.stderr)
+                    return 1
         signal.signal(signal.SIGINT, self.on_signal)
         signal.signal(signal.SIGTERM, self.on_signal)
-        session = open_session(SessionConfig(mode="router", listen=(self.listen,)))
+        session, port_note = self.open_router()
         taps: list[Tap] = []
         code = 0
         try:
             if not self.resumed:
-                folder.create(exp.source)  # only now: a refused start leaves no folder
+                self._take_lock()  # makes the folder: only now, a refused start leaves none
+                folder.create(exp.source)
+            assert self.lock is not None
+            self.lock.describe(endpoint=self.listen)
+            for note in self.notes:
+                print(note, file=sys.stderr, flush=True)
+            picked = f" ({port_note})" if port_note else ""
             print(
                 f"hddpg up: run {folder.run_id} ({'resumed' if self.resumed else 'new'}) on "
-                f"{self.listen}; folder {folder.path}; {exp.agent.algorithm} on "
+                f"{self.listen}{picked}; folder {folder.path}; {exp.agent.algorithm} on "
                 f"{exp.env.scenario}, {self.sims} simulators, until {self.target} episodes",
                 flush=True,
             )
@@ -477,14 +607,20 @@ class Up:
                 "seed": exp.run.seed,
                 "no_replay": args.no_replay,
             }
+            if self.listen_picked:
+                start["endpoint_auto"] = True
             if overrides:
                 start["overrides"] = overrides
             start["commands"] = {c.name: c.command for c in self.children}
+            start["provenance"] = provenance(exp.source, exp.run.seed)
             info.setdefault("starts", []).append(start)
             info.update(run=folder.run_id, algorithm=exp.agent.algorithm, scenario=exp.env.scenario)
             folder.write_info(info)
             for child in self.children:
-                child.start()
+                child.start(self.lock)
+            self.lock.describe(
+                children={c.name: c.process.pid for c in self.children if c.process is not None}
+            )
             code = self.watch(taps)
         finally:
             stop_children(self.children, args.grace_s)
@@ -588,7 +724,7 @@ def check_arguments(args: argparse.Namespace) -> None:
             raise ConfigError(f"--{name}: expected a positive integer, got {value}")
     if args.grace_s < 0:
         raise ConfigError(f"--grace-s: expected >= 0, got {args.grace_s}")
-    if args.listen is not None:
+    if args.listen is not None and args.listen != AUTO:
         SessionConfig(listen=(args.listen,))  # the endpoint's form (ConfigError if wrong)
 
 
@@ -604,7 +740,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--runs-dir", default=None, metavar="DIR", help="default: [run].dir")
     parser.add_argument(
         "--zenoh-listen", "--listen", dest="listen", default=None, metavar="ENDPOINT",
-        help=f"where the router listens (default {DEFAULT_LISTEN}; a resume: its last one)",
+        help=f"where the router listens: an endpoint, or auto for a free loopback port "
+        f"(default {DEFAULT_LISTEN}, or a free port when that is taken; a resume: its last "
+        f"one, or a free port when that is taken)",
     )  # fmt: skip
     parser.add_argument(
         "--episodes", type=int, default=None,

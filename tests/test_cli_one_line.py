@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 import zenoh
 
 from protocol.codec import encode, encoding_of
@@ -140,7 +141,30 @@ def test_a_start_refused_once_the_config_is_read_leaves_no_run_folder(runs):
         port = busy.getsockname()[1]
         r = hddpg("up", SMOKE, "--runs-dir", str(runs), "--zenoh-listen",
                   f"tcp/127.0.0.1:{port}", "--no-view")  # fmt: skip
-    assert_one_line(r, "cannot open a Zenoh session", "Address already in use")
+        router = hddpg("router", "--zenoh-listen", f"tcp/127.0.0.1:{port}")
+    line = assert_one_line(r, f"port {port} is in use (another run?): pass --zenoh-listen auto "
+                           "or another tcp/127.0.0.1:PORT")  # fmt: skip
+    assert ".rs:" not in line  # no Rust source location
+    assert not runs.exists()
+    line = assert_one_line(router, f"cannot listen on tcp/127.0.0.1:{port}: port {port} is in use")
+    assert ".rs:" not in line
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="CUDA is there: the device is valid")
+def test_a_device_that_is_not_there_is_refused_before_the_run_folder_is_made(tmp_path, runs):
+    r = hddpg("up", SMOKE, "--runs-dir", str(runs), "--set", 'learner.device="cuda"')
+    assert_one_line(r, "device: 'cuda' requested but CUDA is not available")
+    assert not runs.exists()
+    r = hddpg("up", SMOKE, "--runs-dir", str(runs), "--set", 'learner.device="gpu"')
+    assert_one_line(r, "device: 'gpu' is not a torch device")
+    assert not runs.exists()
+    config = tmp_path / "cuda.toml"  # the learner started by hand: the same check
+    config.write_text(
+        Path(SMOKE).read_text().replace("[learner]\n", '[learner]\ndevice = "cuda"\n')
+    )
+    r = hddpg("learner", "--config", str(config), "--runs-dir", str(runs),
+              "--zenoh-connect", f"tcp/127.0.0.1:{free_port()}")  # fmt: skip
+    assert_one_line(r, "CUDA is not available")
     assert not runs.exists()
 
 

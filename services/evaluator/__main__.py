@@ -20,6 +20,7 @@ def main(argv: list[str] | None = None) -> int:
         "noise, publishes EvalResult, appends eval.jsonl, draws learning curves.",
         argv,
         build,
+        lock_role="evaluator",
     )
 
 

@@ -15,6 +15,13 @@ def build(ctx: ServiceContext, stop: StopSignal) -> Service:
     return LearnerService(ctx, stop)
 
 
+def check(ctx: ServiceContext) -> None:
+    """The learner's device exists (``learner.device``), before the run folder is made."""
+    from agents.common.device import select_device
+
+    select_device(ctx.experiment.learner.device)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-replay",
@@ -31,6 +38,8 @@ def main(argv: list[str] | None = None) -> int:
         "Resumes from the newest checkpoint of the run folder that verifies.",
         argv,
         build,
+        lock_role="learner",
+        check=check,
         add_arguments=add_arguments,
     )
 

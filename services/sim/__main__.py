@@ -33,8 +33,7 @@ def main(argv: list[str] | None = None) -> int:
         "to the learner. --instance is the simulator id (a key chunk).",
         argv,
         build,
-        default_instance=default_sim_id(),
-        create_folder=False,
+        default_instance=default_sim_id(),  # writes only tb/sim-<id>/: no lock, no folder
     )
 
 

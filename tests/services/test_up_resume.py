@@ -1,10 +1,12 @@
 """What ``hddpg up --run ID`` decides before it starts anything: the target it restores
 from the run folder, the checkpoint it will resume from (or its refusal), a finished
-run; and the live view at 80 columns. No processes: tests/e2e/test_resume.py runs them."""
+run; the router's endpoint (a free port for a taken standard or recorded one); and the
+live view at 80 columns. No processes: tests/e2e/test_resume.py runs them."""
 
 from __future__ import annotations
 
 import json
+import socket
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +16,7 @@ from rich.console import Console
 from hddpg.errors import ConfigError
 from protocol.codec import encode
 from protocol.messages import EvalResult, Metrics
+from protocol.session import free_tcp_port, port_in_use
 from protocol.tap import TapItem
 from services.learner.checkpoint import save_checkpoint
 from services.runs import RunFolder
@@ -158,3 +161,43 @@ def test_the_eta_waits_for_a_rate_worth_the_name():
     console = Console(record=True, width=80)
     console.print(render(state, "run r", 200))
     assert "episodes 140/200 (70%)  - ep/s  ETA -" in console.export_text()
+
+
+def busy_socket() -> socket.socket:
+    """A socket listening on a free loopback port: a port another run took."""
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen()
+    return s
+
+
+def test_the_standard_port_taken_means_a_free_one_said_on_the_first_line(tmp_path, monkeypatch):
+    """`hddpg up CONFIG` beside a run on 7447: its own router picks a free port. (The
+    standard port is pointed at one this test holds: 7447 may or may not be free here.)"""
+    with busy_socket() as busy:
+        port = busy.getsockname()[1]
+        monkeypatch.setattr("services.up.DEFAULT_LISTEN", f"tcp/127.0.0.1:{port}")
+        new = up(SMOKE, "--runs-dir", str(tmp_path))
+        session, note = new.open_router()  # a real router on the port it picked
+        try:
+            assert new.listen != f"tcp/127.0.0.1:{port}" and port_in_use(new.listen)
+            assert note == f"port {port} is taken, by another run?: picked a free one"
+            assert new.listen_picked and "--zenoh-listen" not in new.resume_command()
+        finally:
+            session.close()
+        # given by hand, the same port is refused in one line that says what to do
+        explicit = up(SMOKE, "--runs-dir", str(tmp_path), "--zenoh-listen", f"tcp/127.0.0.1:{port}")
+        with pytest.raises(ConfigError, match=f"port {port} is in use .*--zenoh-listen auto"):
+            explicit.preflight()
+    assert not (tmp_path / new.folder.run_id).exists()  # nothing made before `run`
+
+
+def test_a_resume_listens_on_its_last_endpoint_again_when_it_is_free(tmp_path):
+    recorded = f"tcp/127.0.0.1:{free_tcp_port()}"
+    stopped_run(tmp_path, listen=recorded)
+    resumed = up("--run", "r", "--runs-dir", str(tmp_path))
+    session, note = resumed.open_router()
+    try:
+        assert (resumed.listen, note) == (recorded, None)
+    finally:
+        session.close()
