@@ -3,7 +3,9 @@
 ```
 runs/<run>/
   config.toml          the experiment file the run started from (verbatim)
-  run.json             run id, Zenoh endpoint, start times and command lines of `hddpg up`
+  run.json             run id, Zenoh endpoint, start times, command lines and provenance
+                       of each start of `hddpg up`
+  locks/               one writer per role: learner.lock, evaluator.lock (services.runlock)
   logs/<service>-<instance>.log
   eval.jsonl           one EvalResult (its JSON wire form) per line
   checkpoints/         learner checkpoints: ckpt-<n>.pt (+ .replay.npz), each completed by

@@ -17,6 +17,13 @@ folder: its saved config, its newest checkpoint that verifies, and the target of
 last start (episodes, simulators, listen endpoint) from ``run.json`` unless given again.
 A resume checks the checkpoints before it starts anything: it says which damaged one it
 falls back from, refuses (one line) when none is usable, and a finished run says so.
+
+Before anything is created ``up`` checks what would make a child exit at once (the
+learner's device, the runs folder, a taken endpoint given by hand), then holds the run's
+locks (``services.runlock``) for as long as it runs, and hands them to its children:
+a second start on the run is refused in one line naming this one. ``--zenoh-listen
+auto``, or the standard (or the resumed run's recorded) endpoint found taken, listens
+on a free port instead, said on the first line and recorded in ``run.json``.
 """
 
 from __future__ import annotations

@@ -5,6 +5,7 @@ run folder that a second ``hddpg up --run`` resumes from."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import signal
 import subprocess
@@ -16,6 +17,7 @@ import pytest
 import torch
 from e2e_support import PATIENCE, Observer, processes_of, wait_for
 
+from hddpg.provenance import provenance
 from protocol.session import free_tcp_port
 
 pytestmark = pytest.mark.timeout(240 * PATIENCE)
@@ -118,6 +120,19 @@ def test_the_system_learns_evaluates_stops_and_resumes(tmp_path):
     assert state["clean"]
     updates, version = state["learner"]["update_count"], state["weights_version"]
     assert updates > 0 and version > 1
+
+    # where every number came from, in every file that holds one: the same commit, the
+    # same config hash (that of config.toml), the run's seed
+    record = json.loads((folder / "run.json").read_text())["starts"][0]["provenance"]
+    assert record["commit"] == provenance(None, None)["commit"]  # this checkout's (or None)
+    assert (
+        record["config_sha256"] == hashlib.sha256((folder / "config.toml").read_bytes()).hexdigest()
+    )
+    assert record["seed"] == 0 and record["zenoh"] and record["torch"]
+    manifest = json.loads(ckpts[-1].with_name(ckpts[-1].name[:17] + ".manifest.json").read_text())
+    for found in (manifest["provenance"], *(e["provenance"] for e in evals),
+                  best["provenance"], report["provenance"]):  # fmt: skip
+        assert found == record
 
     # resume: the same version and update count as the checkpoint, then on to the target
     target = state["episodes"] + 30
