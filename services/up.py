@@ -563,9 +563,8 @@ class Up:
                 self.lock.release()
 
     def _take_lock(self) -> None:
-        """The run's locks (every role: services.runlock), and the notes of a stale one."""
+        """The run's locks (every role: services.runlock)."""
         self.lock = RunLock.acquire(self.folder, ROLES, service="up", endpoint=self.listen)
-        self.notes += [f"hddpg up: {note}" for note in self.lock.taken_over]
 
     def _run(self) -> int:
         args, exp, folder = self.args, self.exp, self.folder
@@ -587,8 +586,9 @@ class Up:
                 folder.create(exp.source)
             assert self.lock is not None
             self.lock.describe(endpoint=self.listen)
-            for note in self.notes:
-                print(note, file=sys.stderr, flush=True)
+            for note in [*self.lock.taken_over, *self.notes]:  # a stale lock, damaged checkpoints
+                print(note if note.startswith("hddpg up:") else f"hddpg up: {note}",
+                      file=sys.stderr, flush=True)  # fmt: skip
             picked = f" ({port_note})" if port_note else ""
             print(
                 f"hddpg up: run {folder.run_id} ({'resumed' if self.resumed else 'new'}) on "
