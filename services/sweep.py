@@ -2,7 +2,7 @@
 
 An *arm* is one experiment file plus ``--set`` overrides; a sweep runs it once per seed,
 each run a plain ``hddpg up CONFIG --run <arm>-seed<k> --seed k --no-view`` child
-(``--parallel`` of them at a time, each on its own free loopback port) followed by the
+(``--parallel`` of them at a time, each on a free loopback port: ``--zenoh-listen auto``) followed by the
 held-out tests of its final and best policies (``hddpg eval --checkpoint final`` and
 ``best``, ``--heldout`` episodes each: an arm is judged by its final policy, not its best
 test), and then reports the arm with ``hddpg report --runs`` (final and best policy held
@@ -36,7 +36,6 @@ from pathlib import Path
 
 from hddpg.errors import ConfigError
 from protocol.keys import validate_name
-from protocol.session import free_tcp_port
 from services.runs import RunFolder, atomic_write_text
 
 
@@ -149,7 +148,6 @@ def up_command(sweep: Sweep, seed: int, runs_dir: Path, state: str) -> list[str]
     """The ``hddpg up`` child of one seed: a new run, or a resume toward the target."""
     cmd = [sys.executable, "-m", "hddpg.cli", "up"]
     run_id = sweep.run_id(seed)
-    listen = f"tcp/127.0.0.1:{free_tcp_port()}"
     if state == "new":
         cmd += [sweep.config, "--run", run_id, "--seed", str(seed)]
         for s in sweep.sets:
@@ -158,7 +156,7 @@ def up_command(sweep: Sweep, seed: int, runs_dir: Path, state: str) -> list[str]
         cmd += ["--run", run_id]
     if sweep.episodes:
         cmd += ["--episodes", str(sweep.episodes)]
-    return [*cmd, "--runs-dir", str(runs_dir), "--zenoh-listen", listen, "--no-view"]
+    return [*cmd, "--runs-dir", str(runs_dir), "--zenoh-listen", "auto", "--no-view"]
 
 
 @dataclass
