@@ -2,7 +2,7 @@
 
 An *arm* is one experiment file plus ``--set`` overrides; a sweep runs it once per seed,
 each run a plain ``hddpg up CONFIG --run <arm>-seed<k> --seed k --no-view`` child
-(``--parallel`` of them at a time, each on a free loopback port: ``--zenoh-listen auto``) followed by the
+(``--parallel`` of them at a time, each on a free port: ``--zenoh-listen auto``), then the
 held-out tests of its final and best policies (``hddpg eval --checkpoint final`` and
 ``best``, ``--heldout`` episodes each: an arm is judged by its final policy, not its best
 test), and then reports the arm with ``hddpg report --runs`` (final and best policy held
