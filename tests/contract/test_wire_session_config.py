@@ -8,7 +8,7 @@ import zenoh
 
 from hddpg.config import from_mapping, to_mapping
 from hddpg.errors import ConfigError
-from protocol.errors import SessionError
+from protocol.errors import EndpointInUseError, SessionError
 from protocol.session import (
     SessionConfig,
     add_session_arguments,
@@ -154,8 +154,13 @@ def test_a_client_retries_its_router_at_least_every_second_unless_the_file_says(
 
 def test_open_session_reports_an_endpoint_in_use_as_a_session_error():
     cfg = loopback_router_config()
-    with open_session(cfg), pytest.raises(SessionError, match="cannot open a Zenoh session"):
+    port = cfg.listen[0].rsplit(":", 1)[1]
+    with open_session(cfg), pytest.raises(SessionError, match="is in use") as raised:
         open_session(cfg)
+    assert isinstance(raised.value, EndpointInUseError)
+    message = str(raised.value)
+    assert f"port {port} is in use" in message and "\n" not in message
+    assert ".rs" not in message  # no Rust source paths
 
 
 def test_a_client_with_no_router_to_reach_is_a_session_error():
