@@ -60,6 +60,56 @@ def plot_learning_curves(results: list[dict[str, Any]], out: Path, title: str = 
     return out
 
 
+META_PANELS = (
+    ("success_rate", "success rate (10 test episodes)"),
+    ("meta.q_max_over_success", "greedy meta Q ÷ success reward"),
+    ("meta.action_gap_mean", "action gap: top Q − second (mean)"),
+    ("meta.switch_rate", "greedy choice changes (share of steps)"),
+)
+
+
+def meta_series(results: list[dict[str, Any]]) -> dict[str, tuple[list[float], list[float]]]:
+    """Per ``META_PANELS`` key, (global episodes, values) of the compound tests whose
+    details carry the meta diagnostics (testing.meta_details); {} when none does."""
+    tests = [
+        r for r in results
+        if r.get("kind") == "compound" and "meta.action_gap_mean" in (r.get("details") or {})
+    ]  # fmt: skip
+    if not tests:
+        return {}
+    out: dict[str, tuple[list[float], list[float]]] = {}
+    episodes = [float(r["global_episode"]) for r in tests]
+    for key, _ in META_PANELS:
+        values = [r[key] if key == "success_rate" else r["details"][key] for r in tests]
+        out[key] = (episodes, [float(v) for v in values])
+    return out
+
+
+def plot_meta_diagnostics(results: list[dict[str, Any]], out: Path, title: str = "") -> Path | None:
+    """The meta level across a run's compound tests, one panel each: success, the greedy
+    Q against the success reward, the action gap and the switch rate — a meta policy
+    that inflates its values while its gaps shrink and its choices flip shows here before
+    its success falls. None when no test carries the diagnostics."""
+    series = meta_series(results)
+    if not series:
+        return None
+    fig, axes = plt.subplots(len(META_PANELS), 1, figsize=(8, 2.2 * len(META_PANELS)), sharex=True)
+    for ax, (key, label) in zip(axes, META_PANELS, strict=True):
+        x, y = series[key]
+        ax.plot(x, y, marker="o", ms=3)
+        ax.set_ylabel(label, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("global training episode")
+    fig.suptitle(title or "the meta level in the compound tests")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    tmp.replace(out)
+    return out
+
+
 def draw_skills(ax: Any, basic: list[dict[str, Any]], legend_columns: int = 4) -> None:
     """Each actor's reward per action on its own task against global episode (Fig 4.3/5.3)."""
     x = [r["global_episode"] for r in basic]

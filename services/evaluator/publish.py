@@ -8,9 +8,11 @@ Copies what a reviewer needs and nothing large: ``config.toml``, ``run.json``,
 from, not the weights), every ``heldout-*.json`` / ``.png`` and
 ``health-checkpoint.json`` (``hddpg health``); ``health.jsonl`` thinned to
 ``HEALTH_ROWS`` evenly spaced rows (a run writes one every 10 s, ~1 MB an hour), and
-``health.png`` drawn from all of it; and ``training.json``, how the training episodes
-ended by eighths of the run (services/evaluator/outcomes.py, from the simulators'
-TensorBoard files). Never checkpoints, replay or weights.
+``health.png`` drawn from all of it; ``meta.png``, the meta level across the compound
+tests (``plots.plot_meta_diagnostics``, where the tests carry it); and
+``training.json``, how the training episodes ended by eighths of the run
+(services/evaluator/outcomes.py, from the simulators' TensorBoard files). Never
+checkpoints, replay or weights.
 """
 
 from __future__ import annotations
@@ -26,7 +28,12 @@ from hddpg.errors import ConfigError
 from services.config import load_experiment
 from services.evaluator.eval_table import write_eval_csv
 from services.evaluator.outcomes import outcomes_table, read_episodes, training_outcomes
-from services.evaluator.plots import plot_health, read_health_log
+from services.evaluator.plots import (
+    plot_health,
+    plot_meta_diagnostics,
+    read_eval_log,
+    read_health_log,
+)
 from services.runs import RunFolder
 
 HEALTH_ROWS = 80
@@ -51,6 +58,9 @@ def publish(folder: RunFolder, dest: Path) -> list[Path]:
             written.append(Path(shutil.copy2(src, dest / name)))
     if folder.eval_log.is_file():
         written.append(write_eval_csv(dest / folder.eval_log.name))
+        meta = plot_meta_diagnostics(read_eval_log(folder.eval_log), dest / "meta.png")
+        if meta is not None:
+            written.append(meta)
     rows = read_health_log(folder.health_log)
     if rows:
         kept = [rows[round(i)] for i in np.linspace(0, len(rows) - 1, min(len(rows), HEALTH_ROWS))]
