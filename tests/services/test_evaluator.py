@@ -315,3 +315,25 @@ def test_meta_diagnostics_of_a_compound_test_by_hand():
     assert details["meta.q_max_over_success"] == pytest.approx(3.9 / 10)
     forced = [Episode(1.0, 2, None, actors=(0, 0))]  # no values: DDPG, forced actors
     assert not any(k.startswith("meta.") for k in compound_result(forced, EVALUATED).details)
+
+
+def test_the_meta_figure_draws_each_diagnostic_of_the_compound_tests(tmp_path):
+    from services.evaluator.plots import meta_series, plot_meta_diagnostics
+
+    def test(episode, success, gap, q, switch):
+        details = {"meta.action_gap_mean": gap, "meta.q_max_over_success": q,
+                   "meta.switch_rate": switch}  # fmt: skip
+        return {"kind": "compound", "global_episode": episode, "success_rate": success,
+                "details": details}  # fmt: skip
+
+    results = [test(0, 0.0, 0.0, 0.0, 0.0), {"kind": "basic", "global_episode": 0},
+               test(100, 0.4, 0.3, 0.5, 0.6), test(200, 0.2, 0.1, 0.9, 0.7)]  # fmt: skip
+    series = meta_series(results)
+    assert series["success_rate"] == ([0.0, 100.0, 200.0], [0.0, 0.4, 0.2])
+    assert series["meta.q_max_over_success"][1] == [0.0, 0.5, 0.9]
+    assert series["meta.action_gap_mean"][1] == [0.0, 0.3, 0.1]
+    assert series["meta.switch_rate"][1] == [0.0, 0.6, 0.7]
+    assert plot_meta_diagnostics(results, tmp_path / "meta.png") == tmp_path / "meta.png"
+    no_meta = [{"kind": "compound", "global_episode": 0, "success_rate": 0.1, "details": {}}]
+    assert meta_series(no_meta) == {}
+    assert plot_meta_diagnostics(no_meta, tmp_path / "x.png") is None
