@@ -35,7 +35,7 @@ from agents.common.batch import Batch, BatchError, TensorBatch
 from agents.common.learning import Exploration, LearnerBase, metrics, named
 from agents.common.optim import Owner
 from agents.common.spec import ObsSpec
-from agents.common.targets import bootstrapped_target, hard_update, soft_update
+from agents.common.targets import bootstrapped_target, soft_update
 from agents.hddpg.config import HDDPGConfig
 from agents.hddpg.exploration import epsilon, ou_sigma
 from agents.hddpg.networks import HDDPGNetworks
@@ -91,23 +91,23 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
     ) -> None:
         super().__init__(config, spec, device, lambda: HDDPGNetworks(config, spec), config.n_actors)
         self.owners = parameter_owners(self.networks, config)
-        pairs = zip(self.targets.named_parameters(), self.networks.parameters(), strict=True)
-        meta = [(t, o) for (n, t), o in pairs if n.startswith("acting.meta_critic.")]
-        self._meta_targets = ([t for t, _ in meta], [o for _, o in meta])
+        pairs = list(zip(self.targets.named_parameters(), self.networks.parameters(), strict=True))
+
+        def group(meta: bool) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+            chosen = [(t, o) for (n, t), o in pairs if n.startswith("acting.meta_critic.") == meta]
+            return [t for t, _ in chosen], [o for _, o in chosen]
+
+        self._meta_pairs, self._other_pairs = group(True), group(False)
 
     def _soft_update(self, phi: float) -> None:
         """Eq 4.4 for every target; with ``meta_tau`` the target meta critic's FC layers
-        then take that φ instead (their lerp at ``tau`` is overwritten by a lerp from the
-        pre-update values, so each parameter moves exactly once)."""
+        follow at that φ instead, everything else at ``phi``."""
         meta_tau = self.config.meta_tau
-        if meta_tau is None or meta_tau == phi:
+        if meta_tau is None:
             super()._soft_update(phi)
             return
-        targets, online = self._meta_targets
-        before = [t.detach().clone() for t in targets]
-        super()._soft_update(phi)
-        hard_update(targets, before)
-        soft_update(targets, online, meta_tau)
+        soft_update(*self._other_pairs, phi)
+        soft_update(*self._meta_pairs, meta_tau)
 
     # -- the equations ----------------------------------------------------------------
     def target_actor(self) -> int:

@@ -126,7 +126,6 @@ def run_heldout(
 
     policy, env = policy_and_env(exp, weights)
     rewards, steps, events, trajectories = [], [], Counter(), []
-    actors: list[tuple[int, ...]] = []
     run: list[Episode] = []
     try:
         for j in range(episodes):
@@ -136,7 +135,6 @@ def run_heldout(
             rewards.append(ep.reward)
             steps.append(ep.steps)
             events[str(ep.event)] += 1
-            actors.append(ep.actors)
             run.append(ep)
             if poses is not None:
                 trajectories.append({"poses": np.asarray(poses), "event": ep.event})
@@ -154,7 +152,8 @@ def run_heldout(
         "reward_std": float(np.std(rewards)),
         "steps_mean": float(np.mean(steps)),
         "events": dict(sorted(events.items())),
-        **(choice_figures(actors) if policy.n_actors > 1 else {}),  # DDPG: one actor
+        # DDPG has one actor: no choice to report
+        **(choice_figures([e.actors for e in run]) if policy.n_actors > 1 else {}),
         **value_figures(run, exp.env.config.meta_reward),
         "_trajectories": trajectories,
     }

@@ -33,6 +33,17 @@ def read_eval_log(path: Path) -> list[dict[str, Any]]:
     return out
 
 
+def save_figure(fig: Any, out: Path) -> Path:
+    """Write ``fig`` to ``out`` through a temporary file (a reader never sees half a PNG)
+    and close it."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    tmp.replace(out)
+    return out
+
+
 def plot_learning_curves(results: list[dict[str, Any]], out: Path, title: str = "") -> Path | None:
     """Write the curves as a PNG; None when there is nothing to draw yet."""
     basic = [r for r in results if r.get("kind") == "basic"]
@@ -52,12 +63,7 @@ def plot_learning_curves(results: list[dict[str, Any]], out: Path, title: str = 
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(out)
-    return out
+    return save_figure(fig, out)
 
 
 META_PANELS = (
@@ -102,12 +108,7 @@ def plot_meta_diagnostics(results: list[dict[str, Any]], out: Path, title: str =
     axes[-1].set_xlabel("global training episode")
     fig.suptitle(title or "the meta level in the compound tests")
     fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(out)
-    return out
+    return save_figure(fig, out)
 
 
 def draw_skills(ax: Any, basic: list[dict[str, Any]], legend_columns: int = 4) -> None:
