@@ -150,6 +150,10 @@ class Learner(Protocol):
         """Network health on fixed probe states (``agents/common/health.py``); {} if none."""
         ...
 
+    def overlap_branches(self, on: bool) -> None:
+        """Run the update's independent branches side by side (bit-identical results)."""
+        ...
+
     def export_weights(self) -> dict[str, npt.NDArray[np.float32]]:
         """The acting weights: what ``Policy.load_weights`` takes."""
         ...

@@ -91,6 +91,9 @@ class LearnerSettings:
     health_every_s: network health measured on the probe set (published as ``health.*``
         gauges, appended to the run's ``health.jsonl``) at most this often; 0: never.
     torch_threads: intra-op threads of the learner's torch (None: all cores but one).
+    overlap_branches: run the update's independent branches on a second thread
+        (``agents/common/branches.py``; bit-identical results). None: on when torch
+        runs one thread on a machine of two or more cores.
     device: torch device (None: cuda if available, else cpu).
     queue_size: ExperienceBatch messages buffered between Zenoh and the learner thread.
     """
@@ -110,6 +113,7 @@ class LearnerSettings:
     checkpoint_replay: bool = False
     keep_checkpoints: int = 2
     torch_threads: int | None = None
+    overlap_branches: bool | None = None
     device: str | None = None
     queue_size: int = 1024
 

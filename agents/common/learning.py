@@ -20,6 +20,7 @@ from torch import nn
 from agents.common import health
 from agents.common.acting import build_acting, check_sensor_scale
 from agents.common.batch import Batch, TensorBatch
+from agents.common.branches import Branches
 from agents.common.device import select_device
 from agents.common.health import QHealth
 from agents.common.layers import LearnerNetworks
@@ -89,6 +90,15 @@ class LearnerBase(Generic[C, N]):
         self.actor_lr_scale: torch.Tensor | None = None  # per-actor factor on actor_lr
         self.rng = torch.Generator().manual_seed(config.seed)
         self._probe_greedy: dict[str, torch.Tensor] = {}  # for health's choice churn
+        self.branches = Branches()
+        """Where an update runs its independent branches (``overlap_branches``)."""
+
+    def overlap_branches(self, on: bool) -> None:
+        """Run the update's independent branches on a second thread (``Branches``); the
+        results are bit-identical either way. Worth it with one torch thread and a core
+        to spare; learners whose update is a line ignore it."""
+        self.branches.close()
+        self.branches = Branches(parallel=on)
 
     # -- the contract ---------------------------------------------------------------
     def update(self, batch: Batch) -> dict[str, float]:  # pragma: no cover - abstract

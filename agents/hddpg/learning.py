@@ -21,6 +21,10 @@ only path eq 4.3 has). The shared maps are computed once per update — the basi
 does not change them — and the mlpconv features are recomputed for the actors after
 the basic critic's step, so every gradient is taken at the current weights.
 
+Steps 4 and 2–3 own disjoint parameters, and step 1 reads only the target networks,
+so ``update`` may run them side by side (``agents/common/branches.py``): step 1 beside
+the online shared maps, step 4 beside steps 2–3. The result is the same bit for bit.
+
 One target copy of the whole model is soft-updated: the target shared conv serves the
 target meta critic, target basic critic and target actors alike.
 """
@@ -173,15 +177,16 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
         tb = self._tensors(batch, self.n_actors, self.config.action_dim)
         if bool((tb.actor < 0).any()) or bool((tb.actor >= self.n_actors).any()):
             raise BatchError(f"batch.actor: expected actor ids in 0..{self.n_actors - 1}")
-        y_meta, y_basic = self.td_targets(tb)
-        maps = self.networks.acting.shared_maps(tb.image)
-        basic_loss, q_basic = self.basic_critic_loss(tb, maps, y_basic)
-        self.owners["basic_critic"].step(basic_loss)
-        per_actor = self.actor_losses(tb, maps)
-        actor_loss = per_actor.sum()
-        self.owners["actors"].step(actor_loss, scale=self.actor_lr_scale)
-        meta_loss, q_meta = self.meta_critic_loss(tb, maps, y_meta)
-        self.owners["meta_critic"].step(meta_loss)
+        with self.branches.beside(lambda: self.td_targets(tb)) as targets:
+            maps = self.networks.acting.shared_maps(tb.image)
+        y_meta, y_basic = targets.result()
+        with self.branches.beside(lambda: self._meta_step(tb, maps, y_meta)) as meta:
+            basic_loss, q_basic = self.basic_critic_loss(tb, maps, y_basic)
+            self.owners["basic_critic"].step(basic_loss)
+            per_actor = self.actor_losses(tb, maps)
+            actor_loss = per_actor.sum()
+            self.owners["actors"].step(actor_loss, scale=self.actor_lr_scale)
+        meta_loss, q_meta = meta.result()
         self._soft_update(self.config.tau)
         self.update_count += 1
         q_heads = q_basic.detach().mean(dim=0)
@@ -193,6 +198,15 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
             q_mean=q_heads.mean(),
             **{f"q_mean_{g}": q_heads[g] for g in range(self.n_actors)},
         )
+
+    def _meta_step(
+        self, tb: TensorBatch, maps: list[torch.Tensor], y_meta: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Step 4: the meta critic and the shared convs it owns — no parameter the basic
+        level reads, so it may run beside steps 2–3 (``LearnerBase.branches``)."""
+        meta_loss, q_meta = self.meta_critic_loss(tb, maps, y_meta)
+        self.owners["meta_critic"].step(meta_loss)
+        return meta_loss, q_meta
 
     # -- health -------------------------------------------------------------------------
     @torch.no_grad()

@@ -87,11 +87,16 @@ class LearnerService(Service):
         self.no_replay = bool(ctx.options.get("no_replay", False))
         exp = ctx.experiment
         self.settings = exp.learner
-        configure_cpu(self.settings.torch_threads or default_torch_threads())
+        threads = self.settings.torch_threads or default_torch_threads()
+        configure_cpu(threads)
         torch.manual_seed(derive_seed(exp.run.seed, "learner"))
         self.core = LearnerCore(
             exp, device=self.settings.device, seed=derive_seed(exp.run.seed, "replay")
         )
+        self.overlap = self.settings.overlap_branches
+        if self.overlap is None:
+            self.overlap = threads == 1 and (os.cpu_count() or 1) >= 2
+        self.core.learner.overlap_branches(self.overlap)
         self.experience: queue.Queue[ExperienceBatch] = queue.Queue(self.settings.queue_size)
         self.evals: queue.Queue[EvalResult] = queue.Queue(64)
         self.rejected_experience = Rejects(log, "experience")
@@ -224,11 +229,12 @@ class LearnerService(Service):
     def loop(self, session: zenoh.Session) -> None:
         ctx = self.ctx
         log.info(
-            "learner %s of run %s: %s on %s, replay %d (min %d), U = %g, session %s",
+            "learner %s of run %s: %s on %s%s, replay %d (min %d), U = %g, session %s",
             ctx.instance,
             ctx.run_id,
             ctx.experiment.agent.algorithm,
             self.core.learner.device,
+            " (update branches overlapped on 2 threads)" if self.overlap else "",
             self.core.replay.capacity,
             self.core.rate.min_size,
             self.core.rate.updates_per_insert,
@@ -243,6 +249,7 @@ class LearnerService(Service):
 
     def release(self) -> None:
         self.board.close()
+        self.core.learner.overlap_branches(False)  # ends the branch thread
 
     def _step(self) -> None:
         core = self.core
