@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.common import health
-from agents.common.device import configure_cpu
+from agents.common.device import configure_cpu, overlaps_branches
 from agents.registry import algorithm
 from hddpg.errors import HddpgError
 from protocol.recorder import ExperienceRecorder
@@ -67,6 +67,7 @@ class InProcessLoop:
         self.exp = exp
         spec = exp.spec
         self.core = LearnerCore(exp, seed=derive_seed(exp.run.seed, "replay"))
+        self.core.learner.overlap_branches(overlaps_branches(exp.learner.overlap_branches))
         self.env = make_env(exp.env.scenario, exp.env.config)
         algo = algorithm(exp.agent.algorithm)
         self.policy = algo.policy_cls(exp.agent.config, spec.obs_spec, device="cpu")
@@ -155,6 +156,7 @@ class InProcessLoop:
             on_row(row)
 
     def close(self) -> None:
+        self.core.learner.overlap_branches(False)  # ends the branch thread
         self.env.close()
         if self.test_env is not None:
             self.test_env.close()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import torch
 
 from hddpg.errors import ConfigError
@@ -52,3 +54,12 @@ def cpu_settings() -> str:
         else "subnormals NOT flushed to zero (configure_cpu was not called)"
     )
     return f"torch threads {torch.get_num_threads()}, {flush}"
+
+
+def overlaps_branches(setting: bool | None = None) -> bool:
+    """Whether a learner runs its update's branches side by side (``Branches``): the
+    ``[learner] overlap_branches`` setting, or by default when torch runs one intra-op
+    thread on a machine of two or more cores (a second busy torch pool would fight it)."""
+    if setting is not None:
+        return setting
+    return torch.get_num_threads() == 1 and (os.cpu_count() or 1) >= 2

@@ -33,7 +33,7 @@ import torch
 import zenoh
 
 from agents.common import health
-from agents.common.device import configure_cpu
+from agents.common.device import configure_cpu, overlaps_branches
 from hddpg.errors import HddpgError
 from hddpg.provenance import provenance
 from protocol.codec import encode
@@ -87,15 +87,12 @@ class LearnerService(Service):
         self.no_replay = bool(ctx.options.get("no_replay", False))
         exp = ctx.experiment
         self.settings = exp.learner
-        threads = self.settings.torch_threads or default_torch_threads()
-        configure_cpu(threads)
+        configure_cpu(self.settings.torch_threads or default_torch_threads())
         torch.manual_seed(derive_seed(exp.run.seed, "learner"))
         self.core = LearnerCore(
             exp, device=self.settings.device, seed=derive_seed(exp.run.seed, "replay")
         )
-        self.overlap = self.settings.overlap_branches
-        if self.overlap is None:
-            self.overlap = threads == 1 and (os.cpu_count() or 1) >= 2
+        self.overlap = overlaps_branches(self.settings.overlap_branches)
         self.core.learner.overlap_branches(self.overlap)
         self.experience: queue.Queue[ExperienceBatch] = queue.Queue(self.settings.queue_size)
         self.evals: queue.Queue[EvalResult] = queue.Queue(64)

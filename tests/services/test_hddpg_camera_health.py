@@ -9,6 +9,7 @@ collapses within the same updates — so this test demonstrably detects the coll
 from __future__ import annotations
 
 import pytest
+import torch
 
 from agents.common import health
 from services.config import load_experiment
@@ -20,11 +21,17 @@ WATCHED = ("conv1", "conv2", "conv3", "meta_fc1", "meta_fc2")
 
 
 def final_health(config: str) -> dict[str, float]:
+    """One torch thread, so the update's branches take the second core (the learner
+    service's default; 1.45x the sequential update, bench/update_overlap.py)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
     loop = InProcessLoop(load_experiment(config, overrides=SHORT))
     try:
+        assert loop.core.learner.branches.parallel
         result = loop.run(updates=UPDATES, health_every=UPDATES)
     finally:
         loop.close()
+        torch.set_num_threads(threads)
     return result.health()[-1]
 
 
