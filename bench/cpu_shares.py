@@ -12,7 +12,6 @@ the machine's other work took is ``machine busy`` minus their sum.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -20,9 +19,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from results_file import write_result
+
 from hddpg.machine import describe_machine
 
-RESULTS = Path(__file__).with_name("results") / "cpu_shares.json"
 TICK = os.sysconf("SC_CLK_TCK")
 
 
@@ -103,18 +103,13 @@ def main(argv: list[str] | None = None) -> int:
     table.add_row("machine busy (all processes)", f"{busy:.2f} of {cores}")
     Console().print(table)
     processes = {k: v for k, v in share.items() if "·" not in k}
-    result = {
-        "figures": {
-            **{f"{k}.core_share": round(v, 3) for k, v in share.items() if v >= 0.005},
-            "machine.busy_cores": round(busy, 3),
-            "window_s": round(wall, 1),
-        },
-        "ratios": {"run_over_machine_busy": round(sum(processes.values()) / max(busy, 1e-9), 3)},
-        "machine": describe_machine() + (" (quick run)" if args.quick else ""),
+    figures = {
+        **{f"{k}.core_share": round(v, 3) for k, v in share.items() if v >= 0.005},
+        "machine.busy_cores": round(busy, 3),
+        "window_s": round(wall, 1),
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {RESULTS}")
+    ratios = {"run_over_machine_busy": round(sum(processes.values()) / max(busy, 1e-9), 3)}
+    write_result("cpu_shares", figures, ratios, describe_machine(), quick=args.quick)
     return 0
 
 

@@ -32,7 +32,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse
 import contextlib
 import importlib.util
-import json
 import signal
 import subprocess
 import sys
@@ -50,6 +49,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
 from learner_updates import SPEC, count_flops, random_batch  # noqa: E402
+from results_file import write_result  # noqa: E402
 
 from agents.common.device import configure_cpu  # noqa: E402
 from agents.ddpg.config import DDPGConfig  # noqa: E402
@@ -60,7 +60,6 @@ from agents.multi_ddpg.config import MultiDDPGConfig  # noqa: E402
 from agents.multi_ddpg.learning import MultiDDPGLearner  # noqa: E402
 from hddpg.machine import describe_machine  # noqa: E402
 
-RESULTS = REPO / "bench" / "results" / "gpu_check.json"
 LEARNERS: dict[str, tuple[Callable[[int, str], Any], int]] = {
     "ddpg_proposed": (lambda b, d: DDPGLearner(DDPGConfig(batch_size=b), SPEC, d), 1),
     "multi_ddpg_12": (
@@ -285,10 +284,7 @@ def main(argv: list[str] | None = None) -> int:
         + (" (quick run)" if args.quick else "")
         + (" (CPU only)" if not cuda else "")
     )
-    result = {"figures": figures, "ratios": ratios, "machine": machine}
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=2) + "\n")
-    console.print(f"wrote {RESULTS}")
+    write_result("gpu_check", figures, ratios, machine)
     return 0
 
 

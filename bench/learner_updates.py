@@ -34,7 +34,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Callable
@@ -44,6 +43,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from results_file import write_result
 
 from agents.common.batch import Batch
 from agents.common.device import configure_cpu
@@ -58,7 +59,6 @@ from agents.multi_ddpg.config import MultiDDPGConfig
 from agents.multi_ddpg.learning import MultiDDPGLearner
 from hddpg.machine import describe_machine
 
-RESULTS = Path(__file__).with_name("results") / "learner_updates.json"
 BATCH = 64
 SPEC = ObsSpec(frame_stack=4, image=True)
 TARGETS = {"ddpg_proposed": 3.0, "hddpg_4": 1.5, "multi_ddpg_12": 1.0}
@@ -245,11 +245,9 @@ def main(argv: list[str] | None = None) -> int:
             **{f"{k}_vs_sb3": round(v / sb3, 3) for k, v in best.items() if k != "sb3_ddpg_cnn"},
             "hddpg_flops_vs_matmul": round(achieved / matmul, 3),
         },
-        "machine": machine() + (" (quick run)" if args.quick else ""),
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=2) + "\n")
-    console.print(f"wrote {RESULTS}")
+    write_result("learner_updates", result["figures"], result["ratios"], machine(),
+                 quick=args.quick)  # fmt: skip
     return 0
 
 

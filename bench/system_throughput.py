@@ -28,7 +28,6 @@ Writes bench/results/system_throughput.json.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import signal
 import subprocess
@@ -41,6 +40,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from results_file import write_result
 
 from agents.common.device import configure_cpu
 from agents.registry import algorithm
@@ -63,7 +64,6 @@ from services.sim.loop import (
 )
 from services.sim.registry import make_env
 
-RESULTS = Path(__file__).with_name("results") / "system_throughput.json"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
@@ -267,11 +267,7 @@ def main() -> None:
             )
             rows.append((name, w, mem))
     print_table(rows)
-    RESULTS.parent.mkdir(exist_ok=True)
-    RESULTS.write_text(
-        json.dumps({"figures": figures, "ratios": ratios, "machine": machine()}, indent=2) + "\n"
-    )
-    print(f"wrote {RESULTS}")
+    write_result("system_throughput", figures, ratios, machine())
 
 
 def print_table(rows) -> None:

@@ -15,7 +15,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see bench/learner_updates.py
 
 import argparse
-import json
 import sys
 from collections import Counter
 from pathlib import Path
@@ -26,13 +25,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from learner_updates import SPEC, machine, random_batch
+from results_file import write_result
 from torch.profiler import ProfilerActivity, profile
 
 from agents.common.device import configure_cpu
 from agents.hddpg.config import HDDPGConfig
 from agents.hddpg.learning import HDDPGLearner
 
-RESULTS = Path(__file__).with_name("results") / "update_ops.json"
 FAMILIES = {
     "convolution forward": ("aten::mkldnn_convolution",),
     "convolution backward": ("aten::convolution_backward",),
@@ -76,21 +75,13 @@ def main(argv: list[str] | None = None) -> int:
         table.add_row(family, f"{100 * s:.1f} %")
     table.add_row("ms per update", f"{total / n / 1000:.1f}")
     Console().print(table)
-    result = {
-        "figures": {
-            **{f"{k}.share": round(v, 4) for k, v in share.items()},
-            "ms_per_update": round(total / n / 1000, 2),
-        },
-        "ratios": {
-            "convolutions_share": round(
-                share.get("convolution forward", 0.0) + share.get("convolution backward", 0.0), 4
-            )
-        },
-        "machine": machine() + (" (quick run)" if args.quick else ""),
+    figures = {
+        **{f"{k}.share": round(v, 4) for k, v in share.items()},
+        "ms_per_update": round(total / n / 1000, 2),
     }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {RESULTS}")
+    convs = share.get("convolution forward", 0.0) + share.get("convolution backward", 0.0)
+    write_result("update_ops", figures, {"convolutions_share": round(convs, 4)}, machine(),
+                 quick=args.quick)  # fmt: skip
     return 0
 
 

@@ -23,7 +23,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see bench/learner_updates.py
 
 import argparse
-import json
 import re
 import statistics
 import subprocess
@@ -38,13 +37,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from learner_updates import SPEC, machine, random_batch
+from results_file import write_result
 
 from agents.common.device import configure_cpu
 from agents.hddpg.config import HDDPGConfig
 from agents.hddpg.learning import HDDPGLearner
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = Path(__file__).with_name("results") / "update_overlap.json"
 ARMS = {"sequential": False, "overlapped": True}
 PROGRESS = re.compile(r"\[\s*([\d.]+) s\] episodes (\d+)/\d+.*?updates (\d+) \(")
 
@@ -145,15 +144,14 @@ def main(argv: list[str] | None = None) -> int:
     for arm, runs in system.items():
         for i, run in enumerate(runs):
             figures.update({f"hddpg_up.{arm}.{i}.{k}": round(v, 3) for k, v in run.items()})
-    result = {
-        "figures": {k: round(v, 3) for k, v in figures.items()},
-        "ratios": {k: round(v, 3) for k, v in ratios.items()},
-        "machine": machine() + (" (quick run)" if args.quick else ""),
-        "command": "bench/update_overlap.py" + (" --quick" if args.quick else ""),
-    }
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=2) + "\n")
-    console.print(f"wrote {RESULTS}")
+    write_result(
+        "update_overlap",
+        {k: round(v, 3) for k, v in figures.items()},
+        {k: round(v, 3) for k, v in ratios.items()},
+        machine(),
+        quick=args.quick,
+        command="bench/update_overlap.py" + (" --quick" if args.quick else ""),
+    )
     return 0
 
 
