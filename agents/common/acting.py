@@ -200,19 +200,30 @@ class HeldEpsilonGreedy:
     duration drawn from the zeta distribution of that exponent (``rng.zipf``; μ = 2 in
     the paper: half the picks last 1 step, a heavy tail lasts the episode) instead of
     ``hold`` steps.
+
+    With ``switch_margin`` a greedy step keeps the index in use (the previous step's
+    pick, greedy or not) unless another's value exceeds it by more than the margin: a
+    switching cost in the values' own units, against the dithering between near-equal
+    skills that a plain argmax shows when their action gap shrinks. None: plain argmax.
     """
 
-    def __init__(self, hold: int = 1, *, zeta: float | None = None) -> None:
+    def __init__(
+        self, hold: int = 1, *, zeta: float | None = None, switch_margin: float | None = None
+    ) -> None:
         if not (isinstance(hold, int) and hold >= 1):
             raise ConfigError(f"epsilon-greedy hold: expected an integer >= 1, got {hold!r}")
         if zeta is not None and not zeta > 1.0:
             raise ConfigError(f"epsilon-greedy zeta: expected an exponent > 1, got {zeta!r}")
-        self.hold, self.zeta = hold, zeta
+        if switch_margin is not None and not switch_margin >= 0.0:
+            raise ConfigError(f"epsilon-greedy switch margin: expected >= 0, got {switch_margin!r}")
+        self.hold, self.zeta, self.switch_margin = hold, zeta, switch_margin
         self._held, self._left = 0, 0
+        self._in_use: int | None = None
 
     def reset(self) -> None:
-        """A new episode: nothing held."""
+        """A new episode: nothing held, nothing in use."""
         self._left = 0
+        self._in_use = None
 
     @property
     def holding(self) -> int:
@@ -225,12 +236,17 @@ class HeldEpsilonGreedy:
             self._left -= 1
             return self._held
         if rng.random() < epsilon:
-            self._held = int(rng.integers(len(q)))
+            self._held = self._in_use = int(rng.integers(len(q)))
             hold = self.hold if self.zeta is None else int(rng.zipf(self.zeta))
             self._left = hold - 1
             return self._held
         self._left = 0
-        return int(np.argmax(q))
+        best = int(np.argmax(q))
+        keep = self._in_use
+        if self.switch_margin is not None and keep is not None:
+            best = keep if q[best] - q[keep] <= self.switch_margin else best
+        self._in_use = best
+        return best
 
 
 def add_noise(

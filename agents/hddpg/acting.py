@@ -24,7 +24,11 @@ class HDDPGPolicy(ContinuousPolicy[HDDPGConfig, HDDPGActing]):
         build = functools.partial(HDDPGActing, config, spec)
         super().__init__(config, spec, build, device, config.ou_sigma_init)
         self.epsilon = config.epsilon_start
-        self.choice = HeldEpsilonGreedy(config.meta_explore_hold, zeta=config.meta_explore_zeta)
+        self.choice = HeldEpsilonGreedy(
+            config.meta_explore_hold,
+            zeta=config.meta_explore_zeta,
+            switch_margin=config.meta_switch_margin,
+        )
 
     def begin_episode(self) -> None:
         super().begin_episode()

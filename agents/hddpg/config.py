@@ -63,7 +63,13 @@ class HDDPGConfig(ContinuousActionConfig):
     - ``meta_tau``: the target meta critic's FC layers follow at this φ instead of
       ``tau`` (the target shared conv, which every target reads, keeps ``tau``);
     - ``meta_explore_zeta``: εz-greedy (Dabney et al. 2021) — an exploratory pick is
-      held for n ~ zeta(μ) steps (μ = 2 in the paper) instead of ``meta_explore_hold``.
+      held for n ~ zeta(μ) steps (μ = 2 in the paper) instead of ``meta_explore_hold``;
+    - ``meta_switch_margin``: a switching cost — the greedy choice keeps the skill in use
+      unless another's Q_m exceeds it by more than this (in meta-reward units; the issue's
+      "small switching cost"), in training and in tests alike;
+    - ``meta_advantage_alpha``: advantage learning (Bellemare et al. 2016), a
+      gap-increasing target y_m − α·(max_g Q'_m(s, g) − Q'_m(s, g_t)) (α = 0.9 in the
+      paper; costs one more target conv pass per update).
     """
 
     n_actors: int = 4
@@ -101,6 +107,8 @@ class HDDPGConfig(ContinuousActionConfig):
     epsilon_anneal_steps: int = 20_000
     meta_explore_hold: int = 1
     meta_explore_zeta: float | None = None
+    meta_switch_margin: float | None = None
+    meta_advantage_alpha: float | None = None
     meta_double: bool = False
     meta_grad_clip: float | None = None
     meta_tau: float | None = None
@@ -128,6 +136,10 @@ class HDDPGConfig(ContinuousActionConfig):
             checks.positive(self, "shared_conv_lr")
         if self.meta_grad_clip is not None:
             checks.positive(self, "meta_grad_clip")
+        if self.meta_switch_margin is not None:
+            checks.non_negative(self, "meta_switch_margin")
+        if self.meta_advantage_alpha is not None:
+            checks.unit_interval(self, "meta_advantage_alpha")
         if self.meta_tau is not None:
             checks.positive(self, "meta_tau")
             checks.unit_interval(self, "meta_tau")

@@ -7,7 +7,8 @@ lists the meta update first; we follow the text and the issue):
 1. targets  g* = update_count mod G, one target actor chosen in turn       (§5.3.2)
             y_b,g = r_b,g + γ_b·(1 − terminated)·Q'_b,g(s', π'_{g*}(s'))   (eq 4.2)
             y_m   = r_m + γ_m·(1 − terminated)·max_g Q'_m(s', g)             (eq 5.2)
-            (``meta_double``: Q'_m(s', argmax_g Q_m(s', g)), Double DQN)
+            (``meta_double``: Q'_m(s', argmax_g Q_m(s', g)), Double DQN;
+             ``meta_advantage_alpha``: − α·(max_g Q'_m(s, g) − Q'_m(s, g_t)))
 2. basic critic  minimise mean Σ_g (Q_b,g(s, a) − y_b,g)² + L2              (eq 4.1)
 3. actors   each actor g ascends ∇_a Q_b,g(s, a)|_{a=π_g(s)} · ∇ π_g(s)    (eq 4.3)
 4. meta critic   minimise mean (Q_m(s, g_t) − y_m)² + L2, g_t = the actor that
@@ -133,6 +134,11 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
         y_meta = bootstrapped_target(
             tb.meta_reward, tb.terminated, self.config.meta_gamma, next_value
         )
+        alpha = self.config.meta_advantage_alpha
+        if alpha:  # advantage learning: the acted choice's target lowered by its gap in s
+            q_now = t.acting.meta_q(t.acting.shared_maps(tb.image), tb.sensors)
+            acted = q_now.gather(1, tb.actor.unsqueeze(1)).squeeze(1)
+            y_meta = y_meta - alpha * (q_now.max(dim=1).values - acted)
         features = t.acting.basic_features(maps, tb.next_sensors)
         q_basic = t.basic_critic(features, t.acting.action(self.target_actor(), features))
         y_basic = bootstrapped_target(tb.rewards, tb.terminated, self.config.basic_gamma, q_basic)

@@ -31,7 +31,10 @@ def _tensors(state: object) -> list[torch.Tensor]:
 
 @pytest.mark.parametrize(
     "settings",
-    [{}, {"meta_double": True, "meta_tau": 0.01, "meta_grad_clip": 1.0}],
+    [
+        {},
+        {"meta_double": True, "meta_tau": 0.01, "meta_grad_clip": 1.0, "meta_advantage_alpha": 0.9},
+    ],
     ids=["table-5-1", "meta-arms"],
 )
 def test_overlapped_update_equals_the_sequential_one_bit_for_bit(settings, make_batch):

@@ -302,3 +302,48 @@ def test_ez_greedy_holds_each_exploratory_pick_for_a_zeta_drawn_duration():
         HDDPGConfig(meta_explore_zeta=1.0)
     with pytest.raises(ConfigError, match="meta_tau"):
         HDDPGConfig(meta_tau=1.5)
+
+
+def test_a_switch_margin_keeps_the_skill_in_use_until_another_is_better_by_more():
+    rng = np.random.default_rng(0)
+    choice = HeldEpsilonGreedy(switch_margin=0.5)
+    assert choice.choose(np.array([1.0, 0.0, 0.0, 0.0]), 0.0, rng) == 0  # nothing in use
+    assert choice.choose(np.array([1.0, 1.4, 0.0, 0.0]), 0.0, rng) == 0  # 0.4 ≤ margin
+    assert choice.choose(np.array([1.0, 1.5, 0.0, 0.0]), 0.0, rng) == 0  # exactly the margin
+    assert choice.choose(np.array([1.0, 1.6, 0.0, 0.0]), 0.0, rng) == 1  # better by more
+    assert choice.choose(np.array([1.3, 1.0, 0.0, 0.0]), 0.0, rng) == 1  # now 1 is in use
+    explored = choice.choose(np.zeros(4), 1.0, rng)  # an exploratory pick is in use too
+    q = np.full(4, 0.3)
+    q[explored] = 0.0
+    assert choice.choose(q, 0.0, rng) == explored
+    choice.reset()  # a new episode: the plain argmax again
+    assert choice.choose(np.array([0.0, 0.0, 0.2, 0.0]), 0.0, rng) == 2
+    plain = HeldEpsilonGreedy()  # no margin: Algorithm 5.1's argmax every step
+    assert [plain.choose(np.array(q), 0.0, rng) for q in ([1, 0], [1, 1.01], [1, 0])] == [0, 1, 0]
+    policy = HDDPGPolicy(HDDPGConfig(meta_switch_margin=0.25), SENSORS)
+    assert policy.choice.switch_margin == 0.25
+    with pytest.raises(ConfigError, match="meta_switch_margin"):
+        HDDPGConfig(meta_switch_margin=-0.1)
+
+
+def test_advantage_learning_lowers_the_meta_target_by_alpha_times_the_acted_choices_gap(
+    make_batch,
+):
+    """Bellemare et al. 2016: y = r + γ·max Q'(s', ·) − α·(max Q'(s, ·) − Q'(s, g_t))."""
+    rng = np.random.default_rng(0)
+    plain = HDDPGLearner(HDDPGConfig(batch_size=8), SENSORS, device="cpu")
+    plain.update(make_batch(SENSORS, 4, 8, rng))
+    gapped = HDDPGLearner(HDDPGConfig(batch_size=8, meta_advantage_alpha=0.9), SENSORS, "cpu")
+    gapped.load_state_dict(plain.state_dict())
+    tb = make_batch(SENSORS, 4, 8, rng).to_tensors(plain.device)
+    y_plain, y_basic = plain.td_targets(tb)
+    y_gapped, y_basic_gapped = gapped.td_targets(tb)
+
+    q_now = mlp(scaled_sensors(tb.sensors.numpy(), HDDPGConfig().sensor_scale),
+                plain.targets.acting.meta_critic)  # fmt: skip
+    gap = q_now.max(axis=1) - q_now[np.arange(8), tb.actor.numpy()]
+    assert gap.max() > 0.0  # the batch has acted choices that were not the target's best
+    np.testing.assert_allclose(y_gapped.numpy(), y_plain.numpy() - 0.9 * gap, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(y_basic_gapped, y_basic)  # the basic level is untouched
+    with pytest.raises(ConfigError, match="meta_advantage_alpha"):
+        HDDPGConfig(meta_advantage_alpha=1.5)
