@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Mapping
 from typing import Any
 
@@ -43,6 +44,35 @@ class Latest:
             return value
 
 
+class DeliveryWindow:
+    """How long accepted Weights took from the learner's publication (its ``time_s``) to
+    being decoded here, since the last ``take``: the gauges ``weights_delivery_s_mean``
+    and ``_max``. Across machines this trusts their clocks to agree (NTP); in one host's
+    network lab they are one clock."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.total = 0
+        """Weights accepted in this process's life (the ``weights_received`` counter)."""
+        self._sum, self._max, self._n = 0.0, 0.0, 0
+
+    def note(self, published_s: float | None) -> None:
+        with self._lock:
+            self.total += 1
+            if published_s is not None:
+                d = max(0.0, time.time() - published_s)
+                self._sum, self._max, self._n = self._sum + d, max(self._max, d), self._n + 1
+
+    def take(self) -> dict[str, float | None]:
+        with self._lock:
+            out = {
+                "weights_delivery_s_mean": self._sum / self._n if self._n else None,
+                "weights_delivery_s_max": self._max if self._n else None,
+            }
+            self._sum, self._max, self._n = 0.0, 0.0, 0
+        return out
+
+
 def weights_shapes(policy: Any) -> dict[str, tuple[int, ...]]:
     """The name and shape of every acting weights array ``policy`` loads."""
     return network_shapes(policy.network)
@@ -72,6 +102,7 @@ class WeightsInbox:
         self.update_count = 0
         self.checksum = 0
         """CRC-32 of the loaded weights (the message's ``checksum``)."""
+        self.delivery = DeliveryWindow()
 
     def on_sample(self, sample: zenoh.Sample) -> None:
         msg = decode_or_count(sample, Weights, self.limits, self.rejects)
@@ -91,6 +122,8 @@ class WeightsInbox:
                 stale = True
             else:
                 stale = False
+                if msg.version > known:
+                    self.delivery.note(msg.time_s)
                 self.latest.offer(msg, msg.version > known)
         if stale:  # (equal: the same version again, e.g. a latest reply)
             self.rejects.count("stale", f"version {msg.version} < newest {known}")

@@ -9,6 +9,7 @@ window; ``state()``/``restore()`` are the checkpoint's content.
 from __future__ import annotations
 
 import logging
+import time
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
@@ -32,12 +33,16 @@ PROBE_STATES = 256
 @dataclass
 class LagWindow:
     """Policy lag of the transitions received since the last ``take``: the learner's
-    newest weights version (and update count) minus those that chose each action."""
+    newest weights version (and update count) minus those that chose each action, and in
+    seconds: how long before its arrival the learner had published a newer version than
+    the one that chose the action (0 when it was the newest)."""
 
     versions_sum: float = 0.0
     versions_max: int = 0
     updates_sum: float = 0.0
     updates_max: int = 0
+    seconds_sum: float = 0.0
+    seconds_max: float = 0.0
     count: int = 0
 
     def take(self) -> dict[str, float | None]:
@@ -47,6 +52,8 @@ class LagWindow:
             "policy_lag_versions_max": float(self.versions_max) if n else None,
             "policy_lag_updates_mean": self.updates_sum / n if n else None,
             "policy_lag_updates_max": float(self.updates_max) if n else None,
+            "policy_lag_s_mean": self.seconds_sum / n if n else None,
+            "policy_lag_s_max": self.seconds_max if n else None,
         }
         self.__init__()
         return out
@@ -82,6 +89,8 @@ class LearnerCore:
         self.control_version = 0
         self.lag = LagWindow()
         self._update_of_version: OrderedDict[int, int] = OrderedDict()
+        self._published_at: OrderedDict[int, float] = OrderedDict()
+        """Monotonic time each recent version was exported (this process's versions)."""
         self.last_losses: dict[str, float] = {}
         self.probe: Batch | None = None
         self._probe_seed = seed + 1
@@ -109,6 +118,12 @@ class LearnerCore:
         upd = now - then
         w.updates_sum += float(upd.sum())
         w.updates_max = max(w.updates_max, int(upd.max()))
+        clock = time.monotonic()
+        for v, n in zip(*np.unique(versions, return_counts=True), strict=True):
+            newer = self._published_at.get(int(v) + 1) if v < self.weights_version else None
+            seconds = clock - newer if newer is not None else 0.0
+            w.seconds_sum += seconds * int(n)
+            w.seconds_max = max(w.seconds_max, seconds)
 
     # -- learning ----------------------------------------------------------------------
     def may_update(self) -> bool:
@@ -152,6 +167,9 @@ class LearnerCore:
         """A new weights version: (version, update count, acting arrays)."""
         self.weights_version += 1
         self.remember_version(self.weights_version, self.update_count)
+        self._published_at[self.weights_version] = time.monotonic()
+        while len(self._published_at) > self.VERSION_HISTORY:
+            self._published_at.popitem(last=False)
         return self.weights_version, self.update_count, self.learner.export_weights()
 
     def current_weights(self) -> tuple[int, int, dict[str, np.ndarray]]:

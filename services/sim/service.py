@@ -83,6 +83,8 @@ class InboxWeights:
     ) -> None:
         self.inbox, self.gate, self.session, self.latest_key = inbox, gate, session, latest_key
         self._behind_since: float | None = None
+        self.repairs = 0
+        """``get``s of weights/latest after a missed put (the ``weights_repairs`` counter)."""
 
     def load_newest(self, policy: Policy) -> int:
         if self.inbox.load_into(policy) is None:
@@ -99,6 +101,7 @@ class InboxWeights:
             self._behind_since = now
         elif now - self._behind_since > REPAIR_AFTER_S:
             self._behind_since = None
+            self.repairs += 1
             self.inbox.fetch(self.session, self.latest_key, timeout_s=RETRY_LATEST_S)
             self.inbox.load_into(policy)
 
@@ -237,11 +240,12 @@ class SimService(Service):
         declared.keep(session.declare_subscriber(keys.weights, self.weights.on_sample))
         declared.keep(session.declare_subscriber(keys.control, self.control.on_sample))
         self.metrics = MetricsReporter(session, self.ctx, self.settings.metrics_period_s)
+        self.inbox_weights = InboxWeights(self.weights, self.gate, session, keys.weights_latest)
         self.acting = ActingLoop(
             self.env,
             self.policy,
             self.recorder,
-            weights=InboxWeights(self.weights, self.gate, session, keys.weights_latest),
+            weights=self.inbox_weights,
             sink=CreditSink(
                 self.gate,
                 self.gate_lock,
@@ -332,6 +336,8 @@ class SimService(Service):
             "transitions_sent": a.transitions_sent,
             "credit_wait_s": a.wait_s,
             "weights_rejected": self.weights.rejects.total(),
+            "weights_received": self.weights.delivery.total,
+            "weights_repairs": self.inbox_weights.repairs,
             "rejected": self.rejects.total(),
             **{f"events.{k}": v for k, v in a.events.items()},
             **self.weights.rejects.as_counters("weights_rejected"),
@@ -350,6 +356,7 @@ class SimService(Service):
             "credit": self.gate.allowance,
             "alive_sims": self.members.count(),
             "epsilon": exploration.epsilon if exploration is not None else None,
+            **self.weights.delivery.take(),
             **{f"sigma_{g}": s for g, s in enumerate(sigma)},
         }
         self.metrics.publish(counters, gauges)

@@ -1,0 +1,1 @@
+"""Deployment: compose files, the router config, install checks and the network lab."""
