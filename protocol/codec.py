@@ -80,12 +80,17 @@ JSON_MIME = "application/json"
 
 WIRE_DTYPES: dict[str, np.dtype] = {
     "float32": np.dtype("<f4"),
+    "float16": np.dtype("<f2"),
     "int64": np.dtype("<i8"),
     "uint8": np.dtype("u1"),
     "bool": np.dtype("?"),
 }
-"""The only dtypes on the wire, by name; multi-byte values are little-endian."""
-_NAME_OF = {np.dtype(np.float32): "float32", np.dtype(np.int64): "int64",
+"""The only dtypes on the wire, by name; multi-byte values are little-endian. float16 is
+allowed in Weights only (acting weights over slow links); every other field names its
+one dtype."""
+WEIGHTS_DTYPES = ("float32", "float16")
+_NAME_OF = {np.dtype(np.float32): "float32", np.dtype(np.float16): "float16",
+            np.dtype(np.int64): "int64",
             np.dtype(np.uint8): "uint8", np.dtype(np.bool_): "bool"}  # fmt: skip
 
 BULK_TYPES: tuple[type[Message], ...] = (ExperienceBatch, Weights)
@@ -600,7 +605,9 @@ def _weights_from_wire(obj: dict[str, Any], limits: Limits) -> Weights:
             raise ProtocolError(
                 f"{path}.name", "names unique within the message", f"{name!r} twice"
             )
-        arrays[name] = array_from_wire(entry, path, "float32", None, limits.max_weight_ndim)
+        dtype = entry.get("dtype")
+        dtype = dtype if dtype in WEIGHTS_DTYPES else "float32"  # else: the error names it
+        arrays[name] = array_from_wire(entry, path, dtype, None, limits.max_weight_ndim)
     checksum = check_int(_field(obj, "checksum", p), f"{p}.checksum", 0, 2**32 - 1)
     time_s = obj.get("time_s")
     w = Weights(

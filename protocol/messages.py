@@ -505,8 +505,11 @@ def weights_checksum(arrays: Mapping[str, np.ndarray]) -> int:
 class Weights(Message):
     """The learner's acting weights: named float32 arrays, a rising version, a checksum.
 
-    ``arrays`` is exactly ``Learner.export_weights()``; ``checksum`` is computed at
-    construction (``weights_checksum``) and compared with the wire value on decode.
+    ``arrays`` is exactly ``Learner.export_weights()``, or with some arrays rounded to
+    float16 (``compact_weights``: half the bytes to every simulator, for acting only);
+    float16 arrays stay float16, anything else becomes float32. ``checksum`` is computed
+    at construction (``weights_checksum``, over the bytes as sent) and compared with the
+    wire value on decode.
     """
 
     SCHEMA: ClassVar[str] = schema_name("Weights")
@@ -519,7 +522,9 @@ class Weights(Message):
 
     def __post_init__(self) -> None:
         arrays = {
-            name: as_array(a, np.float32, f"Weights.arrays[{name!r}]")
+            name: a
+            if isinstance(a, np.ndarray) and a.dtype == np.float16 and a.flags.c_contiguous
+            else as_array(a, np.float32, f"Weights.arrays[{name!r}]")
             for name, a in dict(self.arrays).items()
         }
         object.__setattr__(self, "arrays", arrays)
@@ -543,6 +548,21 @@ class Weights(Message):
             _at_most(arr.ndim, limits.max_weight_ndim, f"{p}.arrays[{name!r}]", "dimensions")
             if arr.size and not all_finite(arr):
                 raise ProtocolError(f"{p}.arrays[{name!r}]", "finite values", "nan/inf")
+
+
+FLOAT16_MAX = float(np.finfo(np.float16).max)
+
+
+def compact_weights(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Each float32 array rounded to float16 when every value fits (|x| ≤ 65504), else
+    kept float32: the Weights of ``[learner] weights_dtype = "float16"``. Acting needs no
+    more precision (relative rounding error ≤ 2⁻¹¹); the learner keeps its float32."""
+    out = {}
+    for name, value in arrays.items():
+        a = np.asarray(value)
+        fits = a.size == 0 or float(np.max(np.abs(a))) <= FLOAT16_MAX
+        out[name] = np.ascontiguousarray(a.astype(np.float16)) if fits else a
+    return out
 
 
 # ---------------------------------------------------------------- small JSON messages

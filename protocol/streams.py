@@ -54,7 +54,7 @@ STREAMS: dict[str, Stream] = {
             "weights_latest", Weights, CC.BLOCK, P.DATA_HIGH, False, "learner (reply)", "any (get)"
         ),
         Stream("status", LearnerStatus, CC.DROP, P.INTERACTIVE_HIGH, True, "learner", "sim"),
-        Stream("control", ExplorationControl, CC.BLOCK, P.INTERACTIVE_HIGH, True, "learner", "sim"),
+        Stream("control", ExplorationControl, CC.DROP, P.INTERACTIVE_HIGH, True, "learner", "sim"),
         Stream(
             "control_latest",
             ExplorationControl,
@@ -134,6 +134,16 @@ class LatchedPublisher:
             self._latest = data
         self._publisher.put(data)
         return data
+
+    def republish(self) -> bool:
+        """Put the last value again (the same bytes, so the same version): on a DROP
+        stream this repairs a put a congested or cut link dropped. False if none yet."""
+        with self._lock:
+            data = self._latest
+        if data is None:
+            return False
+        self._publisher.put(data)
+        return True
 
     @property
     def has_subscribers(self) -> bool:

@@ -83,6 +83,9 @@ class LearnerSettings:
         memory is ``capacity × (transition + frames_per_transition × 4 KiB)``; with very
         short episodes the frame ring fills first and replay holds fewer transitions.
     publish_every_updates: K, weights are published every K updates.
+    weights_dtype: ``"float32"`` (exactly the learner's) or ``"float16"``: the published
+        acting weights rounded to half precision where they fit (half the bytes on every
+        simulator's link; docs/NETWORK.md). The learner and its checkpoints keep float32.
     status_period_s: the longest gap between two LearnerStatus messages; they also go
         out whenever the credit limit grew by ``status_credit_step`` transitions (None:
         ``[sim].batch_size``), at most every ``min_status_gap_s``.
@@ -104,6 +107,7 @@ class LearnerSettings:
     credit_slack: int = 64
     frames_per_transition: float = 1.1
     publish_every_updates: int = 10
+    weights_dtype: str = "float32"
     status_period_s: float = 0.5
     status_credit_step: int | None = None
     min_status_gap_s: float = 0.01
@@ -126,6 +130,11 @@ class LearnerSettings:
             raise ConfigError(f"learner.health_every_s: expected >= 0, got {self.health_every_s}")
         if self.credit_slack < 0 or self.min_status_gap_s < 0:
             raise ConfigError("learner.credit_slack, learner.min_status_gap_s: expected >= 0")
+        if self.weights_dtype not in ("float32", "float16"):
+            raise ConfigError(
+                f'learner.weights_dtype: expected "float32" or "float16", '
+                f"got {self.weights_dtype!r}"
+            )
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,13 @@ from protocol.streams import get_latest
 from services.runtime import Rejects, decode_or_count, reject_reason
 
 
+WEIGHTS_GET_TIMEOUT_S = 30.0
+"""How long one ``get`` of ``weights/latest`` may take: a 4.3 MB reply over a 10 Mbit/s
+link takes 3.4 s, and a get that gives up too soon leaves its reply filling the link for
+nothing (with 2 s, simulators behind 10 Mbit/s never got their first weights). A get
+with nobody to answer returns at once, so the common case never waits this long."""
+
+
 class Latest:
     """The newest decoded message of one stream, handed from Zenoh's thread to the loop."""
 
@@ -144,8 +151,12 @@ class WeightsInbox:
         msg = self.latest.take()
         if msg is None or msg.version <= self.version:
             return None
-        # decoded arrays are read-only views of the message; torch wants writable ones
-        arrays = {k: a if a.flags.writeable else np.array(a) for k, a in msg.arrays.items()}
+        # decoded arrays are read-only views of the message; torch wants writable float32
+        # ones (compact weights travel as float16)
+        arrays = {
+            k: a if a.flags.writeable and a.dtype == np.float32 else np.array(a, np.float32)
+            for k, a in msg.arrays.items()
+        }
         policy.load_weights(arrays, checked=True)
         self.version, self.update_count = int(msg.version), int(msg.update_count)
         self.checksum = int(msg.checksum)

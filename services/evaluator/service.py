@@ -45,7 +45,7 @@ from services.evaluator.testing import (
     compound_test,
     episode_seeds,
 )
-from services.inbox import Latest, WeightsInbox, weights_shapes
+from services.inbox import WEIGHTS_GET_TIMEOUT_S, Latest, WeightsInbox, weights_shapes
 from services.runtime import (
     Declared,
     MetricsReporter,
@@ -154,7 +154,7 @@ class EvaluatorService(Service):
     def _evaluate(self, session: zenoh.Session, episodes: int) -> None:
         exp = self.ctx.experiment
         if self.weights.load_into(self.policy) is None and self.weights.version == 0:
-            self.weights.fetch(session, self.ctx.keys.weights_latest, timeout_s=2.0)
+            self.weights.fetch(session, self.ctx.keys.weights_latest, WEIGHTS_GET_TIMEOUT_S)
             if self.weights.load_into(self.policy) is None:
                 log.info("waiting for weights")
                 self.stop.wait(0.5)

@@ -44,6 +44,7 @@ from protocol.messages import (
     ExplorationControl,
     LearnerStatus,
     Weights,
+    compact_weights,
 )
 from protocol.streams import LatchedPublisher, declare_alive, declare_publisher
 from services.board import Board, health_scalars, learner_scalars
@@ -66,6 +67,9 @@ log = logging.getLogger("learner")
 
 WAIT_FOR_EXPERIENCE_S = 0.05
 EPSILON_STEP = 0.01
+CONTROL_REPEAT_S = 2.0
+"""The control stream is DROP (PROTOCOL.md §Streams): its latest value is put again this
+often, so a simulator whose link dropped one has it within this time of the link's return."""
 
 
 def _update_metric(name: str) -> str:
@@ -107,6 +111,7 @@ class LearnerService(Service):
         self._last_epsilon: float | None = None
         self._last_sigma: tuple[float, ...] | None = None
         self._last_eval: EvalResult | None = None
+        self._control_repeat_at = 0.0
         self._status_limit = -(2**62)
         self.credit_step = self.settings.status_credit_step or exp.sim.batch_size
         self._next_status = 0.0
@@ -315,6 +320,8 @@ class LearnerService(Service):
         else:
             version, updates, arrays = core.next_weights()
         self.reservation.use("weights", version)
+        if self.settings.weights_dtype == "float16":
+            arrays = compact_weights(arrays)
         self.weights_pub.put(Weights(version, updates, arrays, time_s=time.time()))
         self.weights_published += 1
         self._publish_status(force=True)
@@ -326,6 +333,8 @@ class LearnerService(Service):
             self._last_epsilon is None or abs(epsilon - self._last_epsilon) >= EPSILON_STEP
         )
         if not force and sigma == self._last_sigma and not eps_moved:
+            if time.monotonic() >= self._control_repeat_at and self.control_pub.republish():
+                self._control_repeat_at = time.monotonic() + CONTROL_REPEAT_S
             return
         core.control_version += 1
         self.reservation.use("control", core.control_version)
@@ -342,6 +351,7 @@ class LearnerService(Service):
             )
         )
         self._last_sigma, self._last_epsilon = sigma, epsilon
+        self._control_repeat_at = time.monotonic() + CONTROL_REPEAT_S
 
     def status(self) -> LearnerStatus:
         core = self.core

@@ -47,7 +47,7 @@ from protocol.messages import ExperienceBatch, ExplorationControl, LearnerStatus
 from protocol.recorder import ExperienceRecorder
 from protocol.streams import declare_alive, declare_publisher, get_latest, has_subscribers
 from services.board import Board, sim_scalars
-from services.inbox import Latest, WeightsInbox, weights_shapes
+from services.inbox import WEIGHTS_GET_TIMEOUT_S, Latest, WeightsInbox, weights_shapes
 from services.runtime import (
     Declared,
     Members,
@@ -65,9 +65,10 @@ from services.sim.registry import make_env
 
 log = logging.getLogger("sim")
 
-RETRY_LATEST_S = 2.0
-REPAIR_AFTER_S = 1.0
-"""A status naming newer weights than the inbox got for this long: a missed put."""
+REPAIR_AFTER_S = 0.5
+"""A status naming newer weights than the inbox got for this long: a missed put. (Over
+a slow or busy link the router drops most weights puts (DROP): the repair is then how
+weights arrive, so it is prompt and never blocks the acting loop; docs/NETWORK.md.)"""
 
 
 # ------------------------------------------------------------ the loop's Zenoh seams
@@ -76,25 +77,33 @@ REPAIR_AFTER_S = 1.0
 class InboxWeights:
     """Weights from the ``weights`` stream (the inbox, decoded on Zenoh's thread),
     repaired by a ``get`` of ``weights/latest`` when the learner's status has named a
-    newer version than the inbox holds for ``REPAIR_AFTER_S``."""
+    newer version than the inbox holds for ``REPAIR_AFTER_S``.
+
+    The ``get`` runs on a thread of its own, one at a time: the simulator keeps acting
+    on the weights it has while the newest crosses a slow link, and a link that cannot
+    carry every version gets the newest one each time it is free (latest-value: versions
+    published meanwhile are skipped, never queued)."""
 
     def __init__(
         self, inbox: WeightsInbox, gate: CreditGate, session: zenoh.Session, latest_key: str
     ) -> None:
         self.inbox, self.gate, self.session, self.latest_key = inbox, gate, session, latest_key
         self._behind_since: float | None = None
+        self._fetching: threading.Thread | None = None
         self.repairs = 0
         """``get``s of weights/latest after a missed put (the ``weights_repairs`` counter)."""
 
     def load_newest(self, policy: Policy) -> int:
         if self.inbox.load_into(policy) is None:
-            self._repair(policy)
+            self._repair()
         return self.inbox.version
 
-    def _repair(self, policy: Policy) -> None:
+    def _repair(self) -> None:
         status = self.gate.status
         if status is None or status.weights_version <= self.inbox.version:
             self._behind_since = None
+            return
+        if self._fetching is not None and self._fetching.is_alive():
             return
         now = time.monotonic()
         if self._behind_since is None:
@@ -102,8 +111,15 @@ class InboxWeights:
         elif now - self._behind_since > REPAIR_AFTER_S:
             self._behind_since = None
             self.repairs += 1
-            self.inbox.fetch(self.session, self.latest_key, timeout_s=RETRY_LATEST_S)
-            self.inbox.load_into(policy)
+            self._fetching = threading.Thread(target=self._fetch, name="weights-repair",
+                                              daemon=True)  # fmt: skip
+            self._fetching.start()
+
+    def _fetch(self) -> None:
+        try:
+            self.inbox.fetch(self.session, self.latest_key, timeout_s=WEIGHTS_GET_TIMEOUT_S)
+        except Exception as e:  # the session closing under it at shutdown
+            log.debug("weights repair failed: %r", e)
 
 
 class CreditSink:
@@ -289,7 +305,7 @@ class SimService(Service):
         keys = self.ctx.keys
         deadline = time.monotonic() + self.settings.weights_timeout_s
         while not self.stop.is_set():
-            self.weights.fetch(session, keys.weights_latest, timeout_s=RETRY_LATEST_S)
+            self.weights.fetch(session, keys.weights_latest, timeout_s=WEIGHTS_GET_TIMEOUT_S)
             if self.weights.load_into(self.policy) is not None:
                 break
             if time.monotonic() > deadline:
