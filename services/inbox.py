@@ -22,7 +22,6 @@ from protocol.messages import Weights
 from protocol.streams import get_latest
 from services.runtime import Rejects, decode_or_count, reject_reason
 
-
 WEIGHTS_GET_TIMEOUT_S = 30.0
 """How long one ``get`` of ``weights/latest`` may take: a 4.3 MB reply over a 10 Mbit/s
 link takes 3.4 s, and a get that gives up too soon leaves its reply filling the link for
