@@ -11,7 +11,12 @@ ARGS   ?=
 # numpy's OpenBLAS threads fight torch's OpenMP threads on few cores (agents/README.md).
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: install test run lint bench clean
+# `make net-lab`: the services in network namespaces behind shaped, lossy links, one
+# partitioned and healed (as root; docs/NETWORK.md). NETLAB_ARGS replaces the plan.
+NETLAB_ARGS ?= --config configs/smoke.toml --sims 2 --rate 100mbit --loss 1 --window 60 \
+	--fault partition:sim0@10+30
+
+.PHONY: install test run lint bench clean net-lab
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -27,6 +32,9 @@ test: $(STAMP)
 
 run: $(STAMP)
 	$(VENV)/bin/hddpg up $(CONFIG) $(ARGS)
+
+net-lab: $(STAMP)
+	$(PY) -m deploy.netlab run $(NETLAB_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
