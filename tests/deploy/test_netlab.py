@@ -75,7 +75,8 @@ def test_two_sims_behind_lossy_links_keep_training_through_a_partition(tmp_path)
     [
         (["run", "--fault", "partition:sim7@1+2"], "target 'sim7' is not one of sim0, sim1"),
         (["run", "--fault", "flap:sim0@1+20"], "needs /PERIOD"),
-        (["run", "--fault", "cut-everything@1+2"], "expected KIND"),
+        (["run", "--fault", "cut everything"], "expected KIND"),
+        (["run", "--fault", "unplug:sim0@1+2"], "is not one of partition, flap"),
         (["run", "--rate", "fast"], "expected a number with kbit"),
         (["run", "--loss", "120"], "expected 0 to 100"),
         (["run", "--window", "10", "--fault", "partition:sim0@5+10"], "ends after the 10 s"),
