@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default=None, help="folder for logs, tap and report")
     run.add_argument("--json", default=None, help="write the report here too")
     sub.add_parser("cleanup", help="remove every lab namespace left behind (hddpgnl-*)")
+    table = sub.add_parser("table", help="markdown rows of the key figures of report files")
+    table.add_argument("reports", nargs="+", help="report JSON files (run --json)")
+    table.add_argument("--baseline", default=None, help="loopback report the ratio is against")
     return parser
 
 
@@ -112,8 +115,62 @@ def print_summary(report: dict[str, Any]) -> None:
     print("accounting " + "  ".join(f"{k}={_fmt(v)}" for k, v in report["accounting"].items()))
 
 
+COLUMNS = (
+    "run", "link", "sims", "updates/s", "× loopback", "U", "transitions/s", "lag versions "
+    "mean / max", "lag s mean / max", "weights delivery s mean / max", "repairs / received",
+    "down Mbit/s per sim", "lost packets", "lost batches", "status silence s",
+)  # fmt: skip
+
+
+def markdown_table(paths: list[str], baseline: str | None) -> str:
+    """One row per report: the figures docs/NETWORK.md quotes."""
+    base = json.loads(Path(baseline).read_text()) if baseline else None
+    rows = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    for path in paths:
+        r = json.loads(Path(path).read_text())
+        lrn, sims, links = r["learner"], r["sims"], r["links"]
+        ups = lrn["updates_per_s"]
+        ratio = ups / base["learner"]["updates_per_s"] if base and ups else None
+
+        def pair(a: Any, b: Any) -> str:
+            return f"{_fmt(a)} / {_fmt(b)}"
+
+        def sims_mean(key: str, sims: dict[str, Any] = sims) -> float | None:
+            vals = [f[key] for f in sims.values() if f.get(key) is not None]
+            return sum(vals) / len(vals) if vals else None
+
+        def sims_max(key: str, sims: dict[str, Any] = sims) -> float | None:
+            return max((f[key] for f in sims.values() if f.get(key) is not None), default=None)
+
+        sim_links = [v for k, v in links.items() if k.startswith("sim") and v]
+        down = sum(v["down_mbit_s"] for v in sim_links) / len(sim_links) if sim_links else None
+        lost_pk = sum(v["down_lost_packets"] + v["up_lost_packets"] for v in sim_links)
+        repairs = sum(f.get("weights_repairs") or 0 for f in sims.values())
+        received = sum(f.get("weights_received") or 0 for f in sims.values())
+        cells = [
+            Path(path).stem, r["plan"]["sim_link"], str(r["plan"]["sims"]), _fmt(ups),
+            _fmt(ratio), _fmt(lrn["updates_per_insert"]),
+            _fmt(sum(f.get("transitions_sent_per_s") or 0 for f in sims.values())),
+            pair(lrn["policy_lag_versions_mean"], lrn["policy_lag_versions_max"]),
+            pair(lrn["policy_lag_s_mean"], lrn["policy_lag_s_max"]),
+            pair(sims_mean("weights_delivery_s_mean"), sims_max("weights_delivery_s_max")),
+            f"{repairs:.0f} / {received:.0f}", _fmt(down),
+            str(lost_pk) if sim_links else "-", _fmt(r["accounting"]["lost_messages"]),
+            _fmt(lrn["status_gap_max_s"]),
+        ]  # fmt: skip
+        rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.command == "table":
+        try:
+            print(markdown_table(args.reports, args.baseline))
+        except (OSError, ValueError, KeyError) as e:
+            print(f"netlab: {e}", file=sys.stderr)
+            return 2
+        return 0
     if args.command == "cleanup":
         removed = remove_leftovers()
         print(f"removed {len(removed)} namespaces" + (f": {' '.join(removed)}" if removed else ""))
