@@ -109,6 +109,9 @@ class WeightsInbox:
         self.checksum = 0
         """CRC-32 of the loaded weights (the message's ``checksum``)."""
         self.delivery = DeliveryWindow()
+        self.refused_version = 0
+        """The newest version refused for not fitting the policy: a repair does not fetch
+        it again (it would be refused again, at its full size, over and over)."""
 
     def on_sample(self, sample: zenoh.Sample) -> None:
         msg = decode_or_count(sample, Weights, self.limits, self.rejects)
@@ -120,6 +123,7 @@ class WeightsInbox:
         misfit = weights_misfit(self.shapes, msg.arrays)
         if misfit:
             self.rejects.count("arrays", f"version {msg.version}: {misfit}")
+            self.refused_version = max(self.refused_version, int(msg.version))
             return
         with self.latest.cond:
             pending = self.latest.value if self.latest.fresh else None

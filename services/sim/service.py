@@ -100,7 +100,8 @@ class InboxWeights:
 
     def _repair(self) -> None:
         status = self.gate.status
-        if status is None or status.weights_version <= self.inbox.version:
+        known = max(self.inbox.version, self.inbox.refused_version)
+        if status is None or status.weights_version <= known:
             self._behind_since = None
             return
         if self._fetching is not None and self._fetching.is_alive():
