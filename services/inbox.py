@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Mapping
 from typing import Any
 
@@ -20,6 +21,12 @@ from protocol.errors import ProtocolError
 from protocol.messages import Weights
 from protocol.streams import get_latest
 from services.runtime import Rejects, decode_or_count, reject_reason
+
+WEIGHTS_GET_TIMEOUT_S = 30.0
+"""How long one ``get`` of ``weights/latest`` may take: a 4.3 MB reply over a 10 Mbit/s
+link takes 3.4 s, and a get that gives up too soon leaves its reply filling the link for
+nothing (with 2 s, simulators behind 10 Mbit/s never got their first weights). A get
+with nobody to answer returns at once, so the common case never waits this long."""
 
 
 class Latest:
@@ -41,6 +48,35 @@ class Latest:
         with self._lock:
             value, self.fresh = (self.value if self.fresh else None), False
             return value
+
+
+class DeliveryWindow:
+    """How long accepted Weights took from the learner's publication (its ``time_s``) to
+    being decoded here, since the last ``take``: the gauges ``weights_delivery_s_mean``
+    and ``_max``. Across machines this trusts their clocks to agree (NTP); in one host's
+    network lab they are one clock."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.total = 0
+        """Weights accepted in this process's life (the ``weights_received`` counter)."""
+        self._sum, self._max, self._n = 0.0, 0.0, 0
+
+    def note(self, published_s: float | None) -> None:
+        with self._lock:
+            self.total += 1
+            if published_s is not None:
+                d = max(0.0, time.time() - published_s)
+                self._sum, self._max, self._n = self._sum + d, max(self._max, d), self._n + 1
+
+    def take(self) -> dict[str, float | None]:
+        with self._lock:
+            out = {
+                "weights_delivery_s_mean": self._sum / self._n if self._n else None,
+                "weights_delivery_s_max": self._max if self._n else None,
+            }
+            self._sum, self._max, self._n = 0.0, 0.0, 0
+        return out
 
 
 def weights_shapes(policy: Any) -> dict[str, tuple[int, ...]]:
@@ -72,6 +108,10 @@ class WeightsInbox:
         self.update_count = 0
         self.checksum = 0
         """CRC-32 of the loaded weights (the message's ``checksum``)."""
+        self.delivery = DeliveryWindow()
+        self.refused_version = 0
+        """The newest version refused for not fitting the policy: a repair does not fetch
+        it again (it would be refused again, at its full size, over and over)."""
 
     def on_sample(self, sample: zenoh.Sample) -> None:
         msg = decode_or_count(sample, Weights, self.limits, self.rejects)
@@ -83,6 +123,7 @@ class WeightsInbox:
         misfit = weights_misfit(self.shapes, msg.arrays)
         if misfit:
             self.rejects.count("arrays", f"version {msg.version}: {misfit}")
+            self.refused_version = max(self.refused_version, int(msg.version))
             return
         with self.latest.cond:
             pending = self.latest.value if self.latest.fresh else None
@@ -91,6 +132,8 @@ class WeightsInbox:
                 stale = True
             else:
                 stale = False
+                if msg.version > known:
+                    self.delivery.note(msg.time_s)
                 self.latest.offer(msg, msg.version > known)
         if stale:  # (equal: the same version again, e.g. a latest reply)
             self.rejects.count("stale", f"version {msg.version} < newest {known}")
@@ -111,8 +154,12 @@ class WeightsInbox:
         msg = self.latest.take()
         if msg is None or msg.version <= self.version:
             return None
-        # decoded arrays are read-only views of the message; torch wants writable ones
-        arrays = {k: a if a.flags.writeable else np.array(a) for k, a in msg.arrays.items()}
+        # decoded arrays are read-only views of the message; torch wants writable float32
+        # ones (compact weights travel as float16)
+        arrays = {
+            k: a if a.flags.writeable and a.dtype == np.float32 else np.array(a, np.float32)
+            for k, a in msg.arrays.items()
+        }
         policy.load_weights(arrays, checked=True)
         self.version, self.update_count = int(msg.version), int(msg.update_count)
         self.checksum = int(msg.checksum)
