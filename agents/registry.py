@@ -1,4 +1,7 @@
-"""The algorithms by name: what the learner service, simulators and evaluator build."""
+"""The algorithms by name: what the learner service, simulators and evaluator build, and
+what they test. ``AlgorithmSpec`` is the only place that knows an algorithm: services ask
+its spec (``tests_basic``, ``check_fits``, ``make_policy`` ...) and never compare names,
+so adding an algorithm is a folder under ``agents/`` and one line of ``ALGORITHMS``."""
 
 from __future__ import annotations
 
@@ -8,6 +11,7 @@ from typing import Generic, Protocol, TypeAlias, TypeVar
 
 import torch
 
+from agents.common.evaluation import ActorPerTask, FixedSkills, OneActor, TaskSet, Tests
 from agents.common.spec import ObsSpec
 from agents.core import AgentConfig, Learner, Policy
 from agents.ddpg.acting import DDPGPolicy
@@ -52,17 +56,25 @@ class LearnerFactory(Protocol[C_contra, L_co]):
 @dataclass(frozen=True)
 class AlgorithmSpec(Generic[C, P, L]):
     """An algorithm's settings dataclass ``C``, its policy ``P`` (acting) and its learner
-    ``L``. ``make_policy`` / ``make_learner`` take any ``AgentConfig`` (what an
-    experiment file holds) and check that it is this algorithm's ``C``."""
+    ``L``, what it is tested on and needs of an environment (``tests``, one of
+    ``agents.common.evaluation``'s families), and its ``label`` for people.
+
+    Every method takes any ``AgentConfig`` (what an experiment file holds) and checks that
+    it is exactly this algorithm's ``C`` (a subclass is another algorithm's config: TD3's
+    is DDPG's plus three settings). ``eval_policy_cls`` is the policy the evaluator and
+    the held-out tests act with, noise-free (None: ``policy_cls``)."""
 
     name: str
     config_cls: type[C]
     policy_cls: PolicyFactory[C, P]
     learner_cls: LearnerFactory[C, L]
+    tests: Tests[C]
+    label: str
+    eval_policy_cls: PolicyFactory[C, P] | None = None
 
     def config(self, config: AgentConfig) -> C:
         """``config`` as this algorithm's config, or a ``ConfigError`` naming both."""
-        if not isinstance(config, self.config_cls):
+        if type(config) is not self.config_cls:
             raise ConfigError(
                 f"agent: {self.name} takes a {self.config_cls.__name__}, "
                 f"got a {type(config).__name__}"
@@ -72,12 +84,42 @@ class AlgorithmSpec(Generic[C, P, L]):
     def make_policy(
         self, config: AgentConfig, spec: ObsSpec, device: str | torch.device | None = "cpu"
     ) -> P:
+        """The policy simulators act with."""
         return self.policy_cls(self.config(config), spec, device)
+
+    def make_eval_policy(
+        self, config: AgentConfig, spec: ObsSpec, device: str | torch.device | None = "cpu"
+    ) -> P:
+        """The policy the evaluator, held-out tests and ``hddpg play`` act with."""
+        factory = self.eval_policy_cls or self.policy_cls
+        return factory(self.config(config), spec, device)
 
     def make_learner(
         self, config: AgentConfig, spec: ObsSpec, device: str | torch.device | None = None
     ) -> L:
+        """The learner the learner service updates."""
         return self.learner_cls(self.config(config), spec, device)
+
+    # -- what it is tested on (``agents.common.evaluation``) ----------------------------
+    def tests_basic(self, config: AgentConfig) -> bool:
+        """Whether the evaluator tests each actor on its own basic task."""
+        return self.tests.basic(self.config(config))
+
+    def tests_compound(self, config: AgentConfig) -> bool:
+        """Whether the agent acts for the compound task (tested where the env has one)."""
+        return self.tests.compound(self.config(config))
+
+    def actor_tasks(self, config: AgentConfig, env: TaskSet) -> tuple[str, ...]:
+        """The basic task each actor is scored on, in actor order."""
+        return self.tests.actor_tasks(self.config(config), env)
+
+    def actor_names(self, config: AgentConfig, env: TaskSet) -> tuple[str, ...]:
+        """What each actor is called in films and figures."""
+        return self.tests.actor_names(self.config(config), env)
+
+    def check_fits(self, config: AgentConfig, env: TaskSet) -> None:
+        """A one-line ``ConfigError`` unless the agent fits ``env``."""
+        self.tests.check_fits(self.config(config), env)
 
 
 AnyAlgorithm: TypeAlias = (
@@ -89,10 +131,19 @@ AnyAlgorithm: TypeAlias = (
 """One entry of ``ALGORITHMS``: its policy is a ``Policy``, its learner a ``Learner``."""
 
 ALGORITHMS: dict[str, AnyAlgorithm] = {
-    "ddpg": AlgorithmSpec("ddpg", DDPGConfig, DDPGPolicy, DDPGLearner),
-    "multi_ddpg": AlgorithmSpec("multi_ddpg", MultiDDPGConfig, MultiDDPGPolicy, MultiDDPGLearner),
-    "hddpg": AlgorithmSpec("hddpg", HDDPGConfig, HDDPGPolicy, HDDPGLearner),
-    "dqn": AlgorithmSpec("dqn", DQNConfig, DQNPolicy, DQNLearner),
+    "ddpg": AlgorithmSpec("ddpg", DDPGConfig, DDPGPolicy, DDPGLearner, OneActor(), "DDPG"),
+    "multi_ddpg": AlgorithmSpec(
+        "multi_ddpg",
+        MultiDDPGConfig,
+        MultiDDPGPolicy,
+        MultiDDPGLearner,
+        ActorPerTask(),
+        "multi-DDPG",
+    ),
+    "hddpg": AlgorithmSpec(
+        "hddpg", HDDPGConfig, HDDPGPolicy, HDDPGLearner, ActorPerTask(compound_task=True), "h-DDPG"
+    ),
+    "dqn": AlgorithmSpec("dqn", DQNConfig, DQNPolicy, DQNLearner, FixedSkills("DQN"), "DQN"),
 }
 
 

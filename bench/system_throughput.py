@@ -44,7 +44,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from results_file import write_result
 
 from agents.common.device import configure_cpu
-from agents.registry import algorithm
 from hddpg.machine import describe_machine
 from protocol.keys import Keys
 from protocol.messages import ExperienceBatch
@@ -84,9 +83,7 @@ def acted_experience(exp: Experiment, transitions: int) -> list[ExperienceBatch]
     and the experiment's untrained policy exploring with its own defaults."""
     spec = exp.spec
     env = make_env(exp.env.scenario, exp.env.config)
-    policy = algorithm(exp.agent.algorithm).policy_cls(
-        exp.agent.config, spec.obs_spec, device="cpu"
-    )
+    policy = exp.agent.make_policy(spec.obs_spec, device="cpu")
     policy.seed(0)
     batches: list[ExperienceBatch] = []
     acting = ActingLoop(

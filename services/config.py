@@ -27,8 +27,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.core import AgentConfig
-from agents.registry import algorithm, load_config
+from agents.common.evaluation import TaskSet
+from agents.common.spec import ObsSpec
+from agents.core import AgentConfig, Learner, Policy
+from agents.registry import ALGORITHMS, AnyAlgorithm, algorithm, load_config
 from hddpg.config import did_you_mean, dump_toml, from_mapping, load_toml
 from hddpg.errors import ConfigError
 from protocol.keys import validate_name
@@ -205,10 +207,28 @@ class EnvSettings:
 
 @dataclass(frozen=True)
 class AgentSettings:
-    """[agent]: the algorithm's name and its config dataclass."""
+    """[agent]: the algorithm's name and its config dataclass. Services build its parts
+    through the algorithm's spec (``agents.registry``), which checks the config's type."""
 
     algorithm: str
     config: AgentConfig
+
+    @property
+    def spec(self) -> AnyAlgorithm:
+        """What the algorithm is, tests and needs: the only place that knows it."""
+        return algorithm(self.algorithm)
+
+    def make_policy(self, obs: ObsSpec, device: str | None = "cpu") -> Policy:
+        """The policy a simulator acts with."""
+        return self.spec.make_policy(self.config, obs, device)
+
+    def make_eval_policy(self, obs: ObsSpec, device: str | None = "cpu") -> Policy:
+        """The policy the evaluator, held-out tests and ``hddpg play`` act with."""
+        return self.spec.make_eval_policy(self.config, obs, device)
+
+    def make_learner(self, obs: ObsSpec, device: str | None = None) -> Learner:
+        """The learner (all networks) the learner service updates."""
+        return self.spec.make_learner(self.config, obs, device)
 
 
 @dataclass(frozen=True)
@@ -265,27 +285,35 @@ class Experiment:
         return self.env_spec
 
     @property
+    def tasks(self) -> TaskSet:
+        """What the algorithm's tests need of the environment."""
+        return TaskSet(self.env.scenario, self.spec.task_names, self.env.compound)
+
+    @property
     def test_basic(self) -> bool:
-        """Whether the evaluator tests each actor on its own basic task."""
+        """Whether the evaluator tests each actor on its own basic task: [evaluator].basic,
+        else what the algorithm says."""
         if self.evaluator.basic is not None:
             return self.evaluator.basic
-        name, cfg = self.agent.algorithm, self.agent.config
-        return name in ("multi_ddpg", "hddpg") or (name == "ddpg" and cfg.reward == "task")
+        return self.agent.spec.tests_basic(self.agent.config)
 
     @property
     def test_compound(self) -> bool:
-        """Whether the evaluator tests the compound task."""
+        """Whether the evaluator tests the compound task (where the scenario has one):
+        [evaluator].compound, else what the algorithm says."""
         if self.evaluator.compound is not None:
             return self.evaluator.compound and self.env.compound
-        name, cfg = self.agent.algorithm, self.agent.config
-        uses_meta = name in ("hddpg", "dqn") or (name == "ddpg" and cfg.reward == "meta")
-        return self.env.compound and uses_meta
+        return self.env.compound and self.agent.spec.tests_compound(self.agent.config)
 
     def basic_tasks(self) -> tuple[str, ...]:
         """The task each tested actor is scored on, in actor order."""
-        if self.agent.algorithm == "ddpg":
-            return (self.spec.task_names[self.agent.config.task_index],)
-        return self.spec.task_names[: self.n_actors]
+        return self.agent.spec.actor_tasks(self.agent.config, self.tasks)
+
+    def actor_names(self) -> tuple[str, ...]:
+        """What each actor is called in films: its basic task where those are tested."""
+        if self.test_basic:
+            return self.basic_tasks()
+        return self.agent.spec.actor_names(self.agent.config, self.tasks)
 
 
 def _positive(obj: object, table: str, *names: str) -> None:
@@ -313,7 +341,7 @@ def experiment_from_mapping(
     agent_table = _table(data, "agent")
     name = agent_table.pop("algorithm", None)
     if not isinstance(name, str):
-        raise ConfigError("agent.algorithm: expected one of ddpg, dqn, hddpg, multi_ddpg")
+        raise ConfigError(f"agent.algorithm: expected one of {', '.join(sorted(ALGORITHMS))}")
     algorithm(name)  # a clear error for an unknown name
     agent = AgentSettings(name, load_config(name, agent_table, where="agent"))
     env_table = _table(data, "env")
@@ -369,24 +397,8 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
 
 def check_fits(exp: Experiment) -> None:
     """The agent, the environment and the protocol limits agree (else ``ConfigError``)."""
-    spec, name, cfg = exp.spec, exp.agent.algorithm, exp.agent.config
-    tasks = len(spec.task_names)
-    if name in ("multi_ddpg", "hddpg") and cfg.n_actors != tasks:
-        raise ConfigError(
-            f"agent.n_actors: expected {tasks}, one actor per task of {exp.env.scenario} "
-            f"({', '.join(spec.task_names)}), got {cfg.n_actors}"
-        )
-    if name == "ddpg" and cfg.reward == "task" and not cfg.task_index < tasks:
-        raise ConfigError(f"agent.task_index: expected < {tasks} ({exp.env.scenario}'s tasks)")
-    if name == "ddpg" and cfg.reward == "meta" and not exp.env.compound:
-        raise ConfigError("agent.reward: 'meta' needs a compound scenario (env.scenario)")
-    if name == "dqn" and tasks < cfg.n_actors:
-        raise ConfigError(
-            f"env.scenario: DQN's {cfg.n_actors} fixed skills need a scenario with at least "
-            f"{cfg.n_actors} tasks (the compound scenarios), got {exp.env.scenario}"
-        )
-    if name == "dqn" and cfg.reward == "meta" and not exp.env.compound:
-        raise ConfigError("agent.reward: 'meta' needs a compound scenario (env.scenario)")
+    spec = exp.spec
+    exp.agent.spec.check_fits(exp.agent.config, exp.tasks)  # what the algorithm needs
     if exp.run.episodes is None and exp.episodes < 1:
         raise ConfigError("run.episodes: expected a positive integer")
     if spec.image and spec.frame_stack > exp.limits.max_frame_stack:

@@ -28,7 +28,6 @@ from typing import Any
 
 from agents.common import health
 from agents.common.device import configure_cpu, overlaps_branches
-from agents.registry import algorithm
 from hddpg.errors import HddpgError
 from protocol.recorder import ExperienceRecorder
 from services.config import Experiment, load_experiment
@@ -69,8 +68,7 @@ class InProcessLoop:
         self.core = LearnerCore(exp, seed=derive_seed(exp.run.seed, "replay"))
         self.core.learner.overlap_branches(overlaps_branches(exp.learner.overlap_branches))
         self.env = make_env(exp.env.scenario, exp.env.config)
-        algo = algorithm(exp.agent.algorithm)
-        self.policy = algo.policy_cls(exp.agent.config, spec.obs_spec, device="cpu")
+        self.policy = exp.agent.make_policy(spec.obs_spec, device="cpu")
         self.policy.seed(derive_seed(exp.run.seed, "sim", "0"))
         self.recorder = ExperienceRecorder("sim-0", frame_stack=spec.wire_frame_stack)
         self.weights = MemoryWeights()
@@ -84,7 +82,7 @@ class InProcessLoop:
             reset_seed=lambda episode: derive_seed(exp.run.seed, "ep", episode),
             batch_size=exp.sim.batch_size,
         )
-        self.tasks = list(range(len(spec.task_names)))
+        self.tasks = [spec.task_names.index(t) for t in exp.basic_tasks()]  # actor g's task
         self.test_env: Any = None
 
     def run(

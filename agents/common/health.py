@@ -92,7 +92,7 @@ class QHealth:
 
 
 def q_health(
-    q: torch.Tensor, *, alternatives: bool = True, previous_greedy: torch.Tensor | None = None
+    q: torch.Tensor, *, alternatives: bool, previous_greedy: torch.Tensor | None = None
 ) -> QHealth:
     """Q-values (N probe states, G columns): their spread across states and greedy choices.
 
@@ -105,8 +105,8 @@ def q_health(
     over states of the top Q minus the second (near 0: the greedy choice turns on noise),
     ``greedy`` each state's greedy choice and ``churn`` the fraction of states whose greedy
     choice differs from ``previous_greedy`` (the same probe states at the previous
-    measurement; None without one). Per-task heads (multi-DDPG's critic, DDPG's one Q)
-    have none of these.
+    measurement; None without one). Per-task heads (multi-DDPG's critic, h-DDPG's basic
+    critic, DDPG's one Q) have none of these: each caller says which its columns are.
     """
     q = q.detach().float()
     many = q.shape[0] > 1

@@ -112,7 +112,7 @@ class LearnerBase(Generic[C, N]):
         """``health.q_health`` of chosen-among Q-values (meta critic, DQN), with the churn
         of their greedy choices since this learner's previous health measurement on the
         same probe states."""
-        h = health.q_health(q, previous_greedy=self._probe_greedy.get(name))
+        h = health.q_health(q, alternatives=True, previous_greedy=self._probe_greedy.get(name))
         if h.greedy is not None:
             self._probe_greedy[name] = h.greedy
         return h

@@ -238,7 +238,9 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
             features = a.basic_features(maps, tb.sensors)
             action = tb.action / self.config.action_max
             q_basic = health.critic_q(probe_relus, "basic", critic, features, action)
-        q = {"meta_q": self._choice_health("meta_q", q_meta), "basic_q": health.q_health(q_basic)}
+        # the basic critic's G heads are per-task values, not alternatives (eq 4.1)
+        basic_q = health.q_health(q_basic, alternatives=False)
+        q = {"meta_q": self._choice_health("meta_q", q_meta), "basic_q": basic_q}
         actions = a.all_actions(features)
         saturated = health.actors_saturation(actions)
         return health.flat_health(probe_relus.layers, q, self._measured_norms(), saturated)

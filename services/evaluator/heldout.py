@@ -47,7 +47,6 @@ from services.runs import RunFolder
 
 def checkpoint_weights(folder: RunFolder, exp: Any, sequence: int) -> dict[str, np.ndarray]:
     """The acting weights of learner checkpoint ``ckpt-<sequence>.pt``."""
-    from agents.registry import algorithm
     from services.learner.checkpoint import list_checkpoints, read_checkpoint
 
     found = dict(list_checkpoints(folder.checkpoints))
@@ -58,9 +57,7 @@ def checkpoint_weights(folder: RunFolder, exp: Any, sequence: int) -> dict[str, 
         ckpt = read_checkpoint(found[sequence], replay=False)
     except ValueError as e:
         raise ConfigError(f"--checkpoint {sequence}: {e}") from None
-    learner = algorithm(exp.agent.algorithm).learner_cls(
-        exp.agent.config, exp.spec.obs_spec, device="cpu"
-    )
+    learner = exp.agent.make_learner(exp.spec.obs_spec, device="cpu")
     learner.load_state_dict(ckpt.state["learner"])
     return learner.export_weights()
 
@@ -99,13 +96,10 @@ def policy_and_env(exp: Any, weights: dict[str, np.ndarray]) -> tuple[Any, Any]:
     """The experiment's policy on ``weights`` and a fresh env of its scenario, torch set
     up as in the services (subnormals flushed)."""
     from agents.common.device import configure_cpu
-    from agents.registry import algorithm
     from services.sim.registry import make_env
 
     configure_cpu()
-    policy = algorithm(exp.agent.algorithm).policy_cls(
-        exp.agent.config, exp.spec.obs_spec, device="cpu"
-    )
+    policy = exp.agent.make_eval_policy(exp.spec.obs_spec, device="cpu")
     policy.load_weights(weights)
     return policy, make_env(exp.env.scenario, exp.env.config)
 
@@ -273,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
 
         res = run_heldout(exp, weights, args.episodes, keep_poses=args.pictures, progress=progress)
     trajectories = res.pop("_trajectories")
-    if exp.agent.algorithm == "hddpg":
+    if exp.test_basic:  # actors of basic skills under a compound choice (h-DDPG)
         res["skills"] = skill_motions(exp, weights)
     out = args.out or folder.path / f"heldout-{which}.json"
     report = {

@@ -193,7 +193,7 @@ def play(
     out.mkdir(parents=True, exist_ok=True)
     policy, env = policy_and_env(exp, weights)
     recorder = ChoiceRecorder(policy)
-    names = exp.basic_tasks() if exp.test_basic or exp.agent.algorithm != "ddpg" else ("actor",)
+    names = exp.actor_names()
     film = Film(out / "play.mp4", fps or 1.0 / CONTROL_PERIOD_S, names, episodes, title)
     filmed = FilmedEnv(env, film, recorder)
     rows, trajectories = [], []

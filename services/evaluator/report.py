@@ -51,7 +51,8 @@ from services.evaluator.plots import read_eval_log
 from services.evaluator.report_figures import LABELS
 
 SCENARIOS = ("ApproachObject", "ApproachTarget", "DoorwayEscape")
-ALGORITHMS = ("dqn", "ddpg", "hddpg")
+ALGORITHMS = ("dqn", "ddpg", "hddpg")  # Table 5-2's rows, in its order
+PROPOSED = "hddpg"  # the thesis's own method: the row every other is compared with
 FIRST_SUCCESS = 0.8
 MEETS_WITHIN = 0.10  # held-out success at most 10 pp below the thesis's figure meets it
 LAST_TESTS = 5
@@ -165,8 +166,8 @@ class Group:
     variant: str = ""
 
     def title(self) -> str:
-        label = LABELS.get(self.algorithm, self.algorithm)
-        return f"{label} [{self.variant}]" if self.variant else label
+        name = report_figures.label(self.algorithm)
+        return f"{name} [{self.variant}]" if self.variant else name
 
     def heldout_successes(self, which: str) -> list[float]:
         """Each seed's held-out success of its ``best`` or ``final`` policy, where tested."""
@@ -454,7 +455,7 @@ def _across_markdown(groups: Sequence[Group]) -> str:
             f"- {label}, {len(tasks)} scenarios, {n} seeds: IQM of held-out success "
             f"{_pct(point)}{spread}"
         )
-    hddpg = [label for label in by_label if label.startswith(LABELS["hddpg"])]
+    hddpg = [title for title in by_label if title.startswith(LABELS[PROPOSED])]
     for ours in hddpg:
         for other in (label for label in by_label if label not in hddpg):
             common = [sc for sc in by_label[ours] if sc in by_label[other]]

@@ -30,9 +30,21 @@ if TYPE_CHECKING:
     from services.evaluator.report import Group, RunSummary
 
 LABELS = {"dqn": "DQN (4 fixed skills)", "ddpg": "DDPG (compound reward)", "hddpg": "h-DDPG"}
+"""Table 5-2's names for its rows; any other algorithm is named by its spec's label."""
 _COLOURS = {"dqn": "tab:orange", "ddpg": "tab:red", "hddpg": "tab:green"}
 _DASHES = ("-", "--", ":", "-.")
 TAUS = np.linspace(0.0, 1.0, 101)
+
+
+def label(algorithm: str) -> str:
+    """What a report calls ``algorithm``: Table 5-2's name for its rows, else its spec's
+    label (the agents library, and torch, are read only then)."""
+    if algorithm in LABELS:
+        return LABELS[algorithm]
+    from agents.registry import ALGORITHMS
+
+    spec = ALGORITHMS.get(algorithm)
+    return algorithm if spec is None else spec.label
 
 
 def save(fig: Figure, out: Path) -> Path:
@@ -54,7 +66,7 @@ def scenario_figure(scenario: str, runs: Sequence[RunSummary]) -> Figure | None:
     h-DDPG's skills (Fig 5.3) and its compound bars with reward ± std (Fig 5.5)."""
     if not runs:
         return None
-    hddpg = [s for s in runs if s.algorithm == "hddpg"]
+    hddpg = [s for s in runs if s.basic]  # skills tested under the compound choice
     cols = max(1, len(hddpg))
     fig = plt.figure(figsize=(max(8.0, 4.4 * cols), 13.5))
     grid = fig.add_gridspec(4, cols)
@@ -62,9 +74,9 @@ def scenario_figure(scenario: str, runs: Sequence[RunSummary]) -> Figure | None:
     seen: dict[str, int] = {}
     for s in runs:
         nth = seen[s.algorithm] = seen.get(s.algorithm, -1) + 1
-        label = f"{LABELS.get(s.algorithm, s.algorithm)}: {s.run} (seed {s.seed})"
         style = {"color": _COLOURS.get(s.algorithm, "tab:gray"),
-                 "linestyle": _DASHES[nth % len(_DASHES)], "label": label}  # fmt: skip
+                 "linestyle": _DASHES[nth % len(_DASHES)],
+                 "label": f"{label(s.algorithm)}: {s.run} (seed {s.seed})"}  # fmt: skip
         x = [r["global_episode"] for r in s.compound]
         compare.plot(x, [r["success_rate"] for r in s.compound], marker="o", ms=3, lw=1.2,
                      alpha=0.85, **style)  # fmt: skip

@@ -27,7 +27,6 @@ import zenoh
 
 from agents.common.device import configure_cpu
 from agents.common.weights import export_weights
-from agents.registry import algorithm
 from hddpg.provenance import provenance
 from protocol.codec import encode
 from protocol.messages import EvalResult, LearnerStatus
@@ -80,9 +79,7 @@ class EvaluatorService(Service):
         self.settings = exp.evaluator
         configure_cpu(self.settings.torch_threads)
         self.env = make_env(exp.env.scenario, exp.env.config)
-        self.policy = algorithm(exp.agent.algorithm).policy_cls(
-            exp.agent.config, exp.spec.obs_spec, device="cpu"
-        )
+        self.policy = exp.agent.make_eval_policy(exp.spec.obs_spec, device="cpu")
         self.weights = WeightsInbox(log, exp.limits, weights_shapes(self.policy))
         self.status = Latest()
         self.rejects = Rejects(log, "message")

@@ -18,7 +18,6 @@ import numpy as np
 import torch
 
 from agents.common.batch import Batch
-from agents.registry import algorithm
 from protocol.messages import ExperienceBatch
 from services.config import Experiment
 from services.learner.rate_limiter import RateLimiter
@@ -66,9 +65,8 @@ class LearnerCore:
 
     def __init__(self, exp: Experiment, *, device: str | None = None, seed: int = 0) -> None:
         spec = exp.spec
-        algo = algorithm(exp.agent.algorithm)
         self.exp = exp
-        self.learner = algo.learner_cls(exp.agent.config, spec.obs_spec, device=device)
+        self.learner = exp.agent.make_learner(spec.obs_spec, device=device)
         self.batch_size = int(exp.agent.config.batch_size)
         self.replay = Replay(
             exp.replay_capacity,

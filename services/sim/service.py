@@ -37,7 +37,6 @@ import zenoh
 
 from agents.common.device import configure_cpu
 from agents.core import Policy
-from agents.registry import algorithm
 from hddpg.errors import HddpgError
 from protocol.backpressure import CreditGate
 from protocol.codec import encode
@@ -224,9 +223,7 @@ class SimService(Service):
         self.seed = derive_seed(exp.run.seed, "sim", self.sim_id)
         spec = exp.spec
         self.env = make_env(exp.env.scenario, exp.env.config)
-        self.policy = algorithm(exp.agent.algorithm).policy_cls(
-            exp.agent.config, spec.obs_spec, device="cpu"
-        )
+        self.policy = exp.agent.make_policy(spec.obs_spec, device="cpu")
         self.policy.seed(self.seed)
         self.recorder = ExperienceRecorder(self.sim_id, frame_stack=spec.wire_frame_stack)
         self.gate = CreditGate()

@@ -117,11 +117,11 @@ class _Loaded:
         if not args.algorithm:
             raise ConfigError("--weights needs --algorithm")
         try:
-            from agents.registry import ALGORITHMS
+            from agents.registry import ALGORITHMS, load_config
         except ImportError as e:
             raise ConfigError(f"--weights: the agents library is not available ({e})") from None
         from agents.common.spec import ObsSpec
-        from hddpg.config import from_mapping, load_toml
+        from hddpg.config import load_toml
 
         if args.algorithm not in ALGORITHMS:
             raise ConfigError(
@@ -129,9 +129,9 @@ class _Loaded:
             )
         spec = ALGORITHMS[args.algorithm]
         table = load_toml(args.agent_config) if args.agent_config else {}
-        config = from_mapping(spec.config_cls, table, where="agent")
+        config = load_config(args.algorithm, table)
         u = env.unwrapped
-        self.policy = spec.policy_cls(config, ObsSpec(u.frame_stack, u.config.image))
+        self.policy = spec.make_eval_policy(config, ObsSpec(u.frame_stack, u.config.image))
         with np.load(args.weights, allow_pickle=False) as arrays:
             self.policy.load_weights({k: arrays[k] for k in arrays.files})
         self.label = f"{args.algorithm} policy {args.weights.name}"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.common import health
+from agents.common import health, health_report
 from agents.common.spec import ObsSpec
 from agents.hddpg.config import HDDPGConfig
 from agents.hddpg.learning import HDDPGLearner
@@ -40,6 +40,18 @@ def test_a_fresh_h_ddpg_learner_reports_every_relu_layer_alive(probe):
     assert all(values[f"alive.{n}"] > 0.3 for n in names)
     assert not [w for w in health.warnings(values) if "dead" in w]
     assert [values[f"actor_{g}.saturated"] for g in range(4)] == [0.0] * 4
+
+
+def test_the_basic_critics_per_task_heads_have_no_choice_figures(probe):
+    """Head g of the basic critic values actor g's own task (eq 4.1): the heads are not
+    alternatives one of which is chosen, so no greedy choice, gap or churn is written for
+    them (the meta critic's columns are, and have them)."""
+    values = fresh_learner().health(probe)
+    basic = {k for k in values if k.startswith("basic_q.")}
+    assert basic == {"basic_q.q_spread", "basic_q.q_abs_mean"}
+    assert {"meta_q.advantage_spread", "meta_q.action_gap", "meta_q.choice_0"} <= set(values)
+    # its blindness is judged on the Q spread, as per-task heads are
+    assert "basic_q.q_spread" in health_report.blindness_figures(values)
 
 
 def test_killing_the_meta_critics_first_layer_is_reported(probe):
@@ -160,12 +172,14 @@ def test_dqn_health_reports_its_layers_and_its_choice_between_the_fixed_skills(m
 
 def test_q_health_measures_the_action_gap_q_magnitude_and_churn_by_hand():
     q = torch.tensor([[1.0, 3.0, 2.5], [-4.0, 0.0, -1.0]])  # greedy 1 (gap 0.5), 1 (gap 1.0)
-    h = health.q_health(q)
+    h = health.q_health(q, alternatives=True)
     assert h.action_gap == pytest.approx(0.75)
     assert h.q_abs_mean == pytest.approx((1 + 3 + 2.5 + 4 + 0 + 1) / 6)
     assert h.churn is None and h.greedy.tolist() == [1, 1]
     later = health.q_health(
-        torch.tensor([[1.0, 3.0, 2.5], [0.0, -1.0, 2.0]]), previous_greedy=h.greedy
+        torch.tensor([[1.0, 3.0, 2.5], [0.0, -1.0, 2.0]]),
+        alternatives=True,
+        previous_greedy=h.greedy,
     )
     assert later.churn == pytest.approx(0.5)  # state 2's greedy choice moved from 1 to 2
     per_task = health.q_health(q, alternatives=False)
