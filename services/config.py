@@ -2,8 +2,8 @@
 
 ```toml
 [run]        # id, seed, episodes to stop after, runs folder
-[agent]      # algorithm = "hddpg" | "multi_ddpg" | "ddpg" | "dqn", then that algorithm's
-             # config fields (agents/<algo>/config.py; defaults are the thesis's tables)
+[agent]      # algorithm = a name in agents.registry.ALGORITHMS ("hddpg", "ddpg", ...),
+             # then that algorithm's config fields (agents/<algo>/config.py)
 [env]        # scenario = "ApproachObject" ..., then services.sim.EnvConfig fields
 [learner]    # replay, rate limiter, weights publication, checkpoints
 [sim]        # simulator processes: how many, transitions per message
