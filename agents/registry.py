@@ -26,6 +26,8 @@ from agents.hddpg.learning import HDDPGLearner
 from agents.multi_ddpg.acting import MultiDDPGPolicy
 from agents.multi_ddpg.config import MultiDDPGConfig
 from agents.multi_ddpg.learning import MultiDDPGLearner
+from agents.td3.config import TD3Config
+from agents.td3.learning import TD3Learner
 from hddpg.config import from_mapping
 from hddpg.errors import ConfigError
 
@@ -127,6 +129,7 @@ AnyAlgorithm: TypeAlias = (
     | AlgorithmSpec[MultiDDPGConfig, MultiDDPGPolicy, MultiDDPGLearner]
     | AlgorithmSpec[HDDPGConfig, HDDPGPolicy, HDDPGLearner]
     | AlgorithmSpec[DQNConfig, DQNPolicy, DQNLearner]
+    | AlgorithmSpec[TD3Config, DDPGPolicy, TD3Learner]
 )
 """One entry of ``ALGORITHMS``: its policy is a ``Policy``, its learner a ``Learner``."""
 
@@ -144,6 +147,7 @@ ALGORITHMS: dict[str, AnyAlgorithm] = {
         "hddpg", HDDPGConfig, HDDPGPolicy, HDDPGLearner, ActorPerTask(compound_task=True), "h-DDPG"
     ),
     "dqn": AlgorithmSpec("dqn", DQNConfig, DQNPolicy, DQNLearner, FixedSkills("DQN"), "DQN"),
+    "td3": AlgorithmSpec("td3", TD3Config, DDPGPolicy, TD3Learner, OneActor(), "TD3"),
 }
 
 

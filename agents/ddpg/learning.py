@@ -15,6 +15,8 @@ Adam step in the conv weights.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
 from agents.common import health
@@ -36,7 +38,7 @@ def parameter_owners(net: DDPGNetworks, config: DDPGConfig) -> dict[str, Owner]:
     optimisers over overlapping variable lists would). ``critic_only``: the critic owns
     it and the actor updates only its fully connected layers.
     """
-    critic = named(net.critic, "critic")
+    critic = [p for name, module in net.critics().items() for p in named(module, name)]
     actor = named(net.acting.actor, "acting.actor")
     style = config.l2_style
     if config.sharing == "none":
@@ -63,9 +65,15 @@ class DDPGLearner(LearnerBase[DDPGConfig, DDPGNetworks]):
     algorithm = "ddpg"
 
     def __init__(
-        self, config: DDPGConfig, spec: ObsSpec, device: str | torch.device | None = None
+        self,
+        config: DDPGConfig,
+        spec: ObsSpec,
+        device: str | torch.device | None = None,
+        build: Callable[[], DDPGNetworks] | None = None,
     ) -> None:
-        super().__init__(config, spec, device, lambda: DDPGNetworks(config, spec), n_actors=1)
+        """``build``: the networks (DDPG's, or a subclass's with more critics: TD3)."""
+        build = build or (lambda: DDPGNetworks(config, spec))
+        super().__init__(config, spec, device, build, n_actors=1)
         self.owners = parameter_owners(self.networks, config)
 
     # -- the equations ----------------------------------------------------------------
@@ -76,12 +84,18 @@ class DDPGLearner(LearnerBase[DDPGConfig, DDPGNetworks]):
         return tb.rewards[:, self.config.task_index]
 
     @torch.no_grad()
-    def td_target(self, tb: TensorBatch) -> torch.Tensor:
-        """y = r + γ·(1 − terminated)·Q'(s', μ'(s')) (eq 2.18), from the target networks."""
+    def target_next(self, tb: TensorBatch) -> tuple[torch.Tensor, torch.Tensor]:
+        """The target critic's features of s' and the target actor's μ'(s') (tanh units)."""
         t = self.targets
         f_critic = t.critic_features(tb.next_image, tb.next_sensors)
         f_actor = f_critic if t.shared else t.acting.trunk(tb.next_image, tb.next_sensors)
-        q_next = t.critic(f_critic, t.acting.action(f_actor)).squeeze(1)
+        return f_critic, t.acting.action(f_actor)
+
+    @torch.no_grad()
+    def td_target(self, tb: TensorBatch) -> torch.Tensor:
+        """y = r + γ·(1 − terminated)·Q'(s', μ'(s')) (eq 2.18), from the target networks."""
+        f_critic, a_next = self.target_next(tb)
+        q_next = self.targets.critic(f_critic, a_next).squeeze(1)
         return bootstrapped_target(self.reward(tb), tb.terminated, self.config.gamma, q_next)
 
     def critic_loss(
@@ -111,13 +125,18 @@ class DDPGLearner(LearnerBase[DDPGConfig, DDPGNetworks]):
         return dpg_actor_loss(q)
 
     # -- one update ---------------------------------------------------------------------
-    def update(self, batch: Batch) -> dict[str, float]:
+    def batch_tensors(self, batch: Batch) -> TensorBatch:
+        """``batch`` on the device, checked to hold the reward column ``task_index``."""
         tb = self._tensors(batch, None, self.config.action_dim)
         if tb.rewards.shape[1] <= self.config.task_index:
             raise ConfigError(
                 f"agent.task_index: {self.config.task_index} outside the batch's "
                 f"{tb.rewards.shape[1]} rewards"
             )
+        return tb
+
+    def update(self, batch: Batch) -> dict[str, float]:
+        tb = self.batch_tensors(batch)
         y = self.td_target(tb)
         critic_loss, q, features = self.critic_loss(tb, y)
         self.owners["critic"].step(critic_loss)

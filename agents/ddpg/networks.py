@@ -45,6 +45,19 @@ def make_trunk(config: DDPGConfig, spec: ObsSpec) -> FeatureTrunk:
     )
 
 
+def make_critic(config: DDPGConfig, spec: ObsSpec, in_dim: int) -> ActionCritic:
+    """Q(s, a) → 1 on ``in_dim`` features; the action enters hidden layer
+    ``critic_action_layer`` (Lillicrap's second; TD3's first)."""
+    return ActionCritic(
+        in_dim,
+        config.action_dim,
+        config.critic_hidden,
+        1,
+        action_layer=config.critic_action_layer,
+        out_init=output_init(spec.image),
+    )
+
+
 class DDPGActing(nn.Module):
     """What a simulator runs: the actor's trunk and the actor, μ(s) = tanh(...) in [−1, 1]."""
 
@@ -77,15 +90,12 @@ class DDPGNetworks(LearnerNetworks):
         self.acting = DDPGActing(config, spec)
         self.critic_trunk = make_trunk(config, spec) if config.sharing == "none" else None
         trunk = self.acting.trunk if self.critic_trunk is None else self.critic_trunk
-        self.critic = ActionCritic(
-            trunk.out_dim,
-            config.action_dim,
-            config.critic_hidden,
-            1,
-            action_layer=config.critic_action_layer,
-            out_init=output_init(spec.image),
-        )
+        self.critic = make_critic(config, spec, trunk.out_dim)
         self.shared = self.critic_trunk is None
+
+    def critics(self) -> dict[str, ActionCritic]:
+        """The critics the critic's optimiser owns, by attribute name (TD3 has two)."""
+        return {"critic": self.critic}
 
     def critic_features(self, image: torch.Tensor | None, sensors: torch.Tensor) -> torch.Tensor:
         trunk = self.acting.trunk if self.critic_trunk is None else self.critic_trunk

@@ -108,3 +108,66 @@ def run_episode(
         obs = next_obs
         if terminated or truncated:
             return Episode(total, steps, np.asarray(vectors))
+
+
+PENDULUM_SPEC = ObsSpec(frame_stack=1, image=False, sensor_dim=3)  # [cos θ, sin θ, θ̇]
+PENDULUM_SETTINGS: dict[str, Any] = {
+    "action_dim": 1,
+    "action_max": 2.0,  # Pendulum's torque limit: the policy acts in env units here
+    "sensor_scale": (1.0, 1.0, 8.0),
+    "actor_hidden": (128, 128),
+    "critic_hidden": (128, 128),
+    "gamma": 0.98,
+}
+"""What the Pendulum learning tests share (their docstrings say why each differs)."""
+
+
+def train_on_pendulum(
+    algorithm: Any, config: Any, *, seed: int, budget: int, threshold: float
+) -> tuple[int | None, float]:
+    """``algorithm`` (a registry spec) with ``config`` on Gymnasium's Pendulum-v1: one
+    update per step after 1000 steps, the policy reloading the learner's weights after
+    each; from 3000 steps on, every 5 episodes, 10 noise-free test episodes. Returns the
+    steps taken when the test mean first reached ``threshold`` (None: not within
+    ``budget``) and the last test mean."""
+    import gymnasium as gym
+    import torch
+
+    torch.manual_seed(seed)
+    learner = algorithm.make_learner(config, PENDULUM_SPEC, device="cpu")
+    policy = algorithm.make_policy(config, PENDULUM_SPEC)
+    policy.seed(seed)
+    env, test_env = gym.make("Pendulum-v1"), gym.make("Pendulum-v1")
+    replay = Replay(budget, PENDULUM_SPEC, 1, 1)
+    rng = np.random.default_rng(seed)
+    steps = 0
+
+    def learn(step: Step) -> None:
+        nonlocal steps
+        replay.add(step)
+        steps += 1
+        if replay.size >= 1000:
+            learner.update(replay.sample(learner.batch_size, rng))
+            policy.load_weights(learner.export_weights())
+
+    common: dict[str, Any] = {
+        "actor": None,
+        "to_env": lambda a: a,
+        "wrap_obs": lambda o: {"sensors": np.asarray(o, np.float32)},
+        "reward_vector": lambda r, info: np.array([r], np.float32),
+    }
+    episode, mean = 0, -np.inf
+    while steps < budget:
+        run_episode(
+            env, policy, explore=True, seed=seed * 10_000 + episode, on_step=learn, **common
+        )
+        episode += 1
+        if steps >= 3000 and episode % 5 == 0:
+            returns = [
+                run_episode(test_env, policy, explore=False, seed=10**6 + i, **common).total_reward
+                for i in range(10)
+            ]
+            mean = float(np.mean(returns))
+            if mean >= threshold:
+                return steps, mean
+    return None, mean

@@ -104,8 +104,8 @@ def test_bad_values_name_the_key():
         algorithm("ppo")
 
 
-def test_the_registry_names_the_four_algorithms():
-    assert set(ALGORITHMS) == {"ddpg", "multi_ddpg", "hddpg", "dqn"}
+def test_the_registry_names_the_five_algorithms():
+    assert set(ALGORITHMS) == {"ddpg", "multi_ddpg", "hddpg", "dqn", "td3"}
     for spec in ALGORITHMS.values():
         assert spec.config_cls().batch_size > 0
         assert isinstance(spec.config_cls().balanced, bool)

@@ -78,7 +78,8 @@ def test_exported_weights_loaded_into_a_policy_give_identical_actions(name, spec
     config = algo.config_cls(batch_size=8)
     learner = algo.learner_cls(config, spec, device="cpu")
     rng = np.random.default_rng(1)
-    learner.update(make_batch(spec, config.n_actors, 8, rng))  # weights differ from init
+    for _ in range(2):  # weights differ from init (TD3 moves its actor every second update)
+        learner.update(make_batch(spec, config.n_actors, 8, rng))
     weights = learner.export_weights()
     assert all(a.dtype == np.float32 and a.flags.c_contiguous for a in weights.values())
 
@@ -109,7 +110,7 @@ def reference_action(name, learner, spec, obs, actor) -> np.ndarray:
     a = learner.networks.acting
     cfg = learner.config
     with torch.no_grad():
-        if name == "ddpg":
+        if name in ("ddpg", "td3"):  # TD3 acts with DDPG's acting network
             return a(image, sensors)[0].numpy() * cfg.action_max
         if name == "multi_ddpg":
             return a(actor, image, sensors)[0].numpy() * cfg.action_max

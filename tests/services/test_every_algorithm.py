@@ -33,13 +33,20 @@ SMALL = {
     "hddpg": {"meta_hidden": [16], "basic_critic_hidden": [16, 16], "actor_hidden": [16]},
     "multi_ddpg": {"critic_hidden": [16, 16], "actor_hidden": [16]},
     "ddpg": {"critic_hidden": [16, 16], "actor_hidden": [16]},
+    "td3": {"critic_hidden": [16, 16], "actor_hidden": [16]},
     "dqn": {"hidden": [16]},
 }
 
 
 @pytest.mark.parametrize(
     "config",
-    ["hddpg_approach_target", "multi_ddpg_basic3", "dqn_doorway_escape", "ddpg_approach_object"],
+    [
+        "hddpg_approach_target",
+        "multi_ddpg_basic3",
+        "dqn_doorway_escape",
+        "ddpg_approach_object",
+        "td3_approach_object",
+    ],
 )
 def test_experience_from_a_real_simulator_trains_and_tests_the_algorithm(config):
     data = load_toml(f"configs/{config}.toml")
@@ -48,7 +55,7 @@ def test_experience_from_a_real_simulator_trains_and_tests_the_algorithm(config)
     data["env"].update(image=False, max_steps=12)
     data.setdefault("learner", {}).update(replay_capacity=1000)
     exp = experiment_from_mapping(data)
-    policy = algorithm(name).policy_cls(exp.agent.config, exp.spec.obs_spec)
+    policy = algorithm(name).make_policy(exp.agent.config, exp.spec.obs_spec)
     core = LearnerCore(exp, device="cpu")
     env = make_env(exp.env.scenario, exp.env.config)
     rec = ExperienceRecorder("s0", frame_stack=0)
