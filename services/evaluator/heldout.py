@@ -104,6 +104,16 @@ def policy_and_env(exp: Any, weights: dict[str, np.ndarray]) -> tuple[Any, Any]:
     return policy, make_env(exp.env.scenario, exp.env.config)
 
 
+def chooser_gamma(config: Any) -> float | None:
+    """The discount of the critic that chooses among actors (h-DDPG's meta critic, DQN's
+    Q over its fixed skills): what the Monte-Carlo check of ``value_figures`` needs."""
+    for name in ("meta_gamma", "gamma"):
+        value = getattr(config, name, None)
+        if isinstance(value, float):
+            return value
+    return None
+
+
 def run_heldout(
     exp: Any,
     weights: dict[str, np.ndarray],
@@ -148,7 +158,7 @@ def run_heldout(
         "events": dict(sorted(events.items())),
         # DDPG has one actor: no choice to report
         **(choice_figures([e.actors for e in run]) if policy.n_actors > 1 else {}),
-        **value_figures(run, exp.env.config.meta_reward),
+        **value_figures(run, exp.env.config.meta_reward, chooser_gamma(exp.agent.config)),
         "_trajectories": trajectories,
     }
 
@@ -303,6 +313,12 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"  meta values: action gap {res['action_gap_mean']:.3f} (median "
             f"{res['action_gap_median']:.3f}), greedy Q {res['q_max_mean']:.2f}"
+        )
+    if "start_q_mean" in res:
+        print(
+            f"  at the start: Q of the choice {res['start_q_mean']:.2f}, discounted return "
+            f"earned {res['start_return_mean']:.2f} "
+            f"(Q − return {res['start_q_minus_return_mean']:+.2f})"
         )
     print(f"wrote {out}")
     if trajectories:

@@ -35,8 +35,9 @@ from services.sim.units import thesis_to_env
 class Episode:
     """One test episode: scalar reward sum, steps, its last event, the reward sum of the
     task it was scored on (basic tests), which actor acted at each step (h-DDPG's
-    meta choice, DQN's fixed skill), and at each step the chooser's value of every
-    choice (``Decision.values``; empty where choices were forced)."""
+    meta choice, DQN's fixed skill), at each step the chooser's value of every
+    choice (``Decision.values``; empty where choices were forced), and each step's
+    reward."""
 
     reward: float
     steps: int
@@ -44,6 +45,7 @@ class Episode:
     task_reward: float = 0.0
     actors: tuple[int, ...] = ()
     values: tuple[tuple[float, ...], ...] = ()
+    rewards: tuple[float, ...] = ()
 
     @property
     def success(self) -> bool:
@@ -78,6 +80,7 @@ def run_episode(
     total, task_total, steps, event = 0.0, 0.0, 0, None
     actors: list[int] = []
     values: list[tuple[float, ...]] = []
+    rewards: list[float] = []
     while True:
         if stop():
             raise StoppedError
@@ -90,11 +93,14 @@ def run_episode(
             poses.append(info["pose"].copy())
         steps += 1
         total += float(reward)
+        rewards.append(float(reward))
         if task is not None:
             task_total += float(info["rewards"][task])
         event = info["event"]
         if terminated or truncated:
-            return Episode(total, steps, event, task_total, tuple(actors), tuple(values))
+            return Episode(
+                total, steps, event, task_total, tuple(actors), tuple(values), tuple(rewards)
+            )
 
 
 def choice_figures(episodes: Sequence[tuple[int, ...]]) -> dict[str, Any]:
@@ -116,7 +122,7 @@ def choice_figures(episodes: Sequence[tuple[int, ...]]) -> dict[str, Any]:
 
 
 def value_figures(
-    episodes: Sequence[Episode], success_reward: float | None = None
+    episodes: Sequence[Episode], success_reward: float | None = None, gamma: float | None = None
 ) -> dict[str, Any]:
     """The chooser's values over every step of ``episodes`` (h-DDPG's meta critic, DQN):
 
@@ -125,7 +131,13 @@ def value_figures(
       dithers (its greedy skill changes at most steps) or flips between checkpoints;
     - ``q_max_mean``: the greedy value, averaged over steps; with ``success_reward``, its
       ratio to that reward (``q_max_over_success``): a Q far above what any return can be
-      (overestimation) or collapsed towards 0 shows here.
+      (overestimation) or collapsed towards 0 shows here;
+    - with ``gamma``, the Monte-Carlo check at each episode's start: the value of the
+      choice made there (``start_q_mean``) against the discounted return the episode then
+      earned, Σ γ^t r_t (``start_return_mean``), and their mean difference
+      (``start_q_minus_return_mean``; > 0: the critic expects more than its policy gets —
+      a lower bound where an episode ends at the time limit, which the values bootstrap
+      through).
 
     {} when no step carried values (forced actors, DDPG)."""
     rows = [v for e in episodes for v in e.values if len(v) > 1]
@@ -140,6 +152,13 @@ def value_figures(
     }
     if success_reward:
         out["q_max_over_success"] = round(float(q_max.mean()) / success_reward, 5)
+    starts = [e for e in episodes if e.values and e.rewards and len(e.values) == len(e.actors)]
+    if gamma is not None and starts:
+        q0 = np.array([e.values[0][e.actors[0]] for e in starts])
+        g0 = np.array([np.polyval(e.rewards[::-1], gamma) for e in starts])  # Σ γ^t r_t
+        out["start_q_mean"] = round(float(q0.mean()), 5)
+        out["start_return_mean"] = round(float(g0.mean()), 5)
+        out["start_q_minus_return_mean"] = round(float((q0 - g0).mean()), 5)
     return out
 
 

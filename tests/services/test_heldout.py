@@ -81,3 +81,20 @@ def test_final_is_the_newest_learner_checkpoint_by_number(tmp_path):
         (folder.checkpoints / f"ckpt-{sequence:012d}.pt").write_bytes(b"")
     (folder.checkpoints / f"ckpt-{40:012d}.manifest.json").write_text("{}")  # no .pt: not one
     assert final_checkpoint(folder) == 12
+
+
+def test_the_monte_carlo_check_sets_the_start_value_against_the_discounted_return():
+    from services.evaluator.testing import Episode, value_figures
+
+    success = Episode(9.99, 2, "success", actors=(1, 0), values=((1.0, 3.0), (2.0, 0.0)),
+                      rewards=(-0.01, 10.0))  # fmt: skip
+    still = ((0.5, 0.2),) * 3
+    timeout = Episode(-0.03, 3, "time_limit", actors=(0, 0, 0), values=still, rewards=(-0.01,) * 3)
+    out = value_figures([success, timeout], 10.0, gamma=0.9)
+    returns = [-0.01 + 0.9 * 10.0, -0.01 * (1 + 0.9 + 0.81)]
+    assert out["start_q_mean"] == pytest.approx((3.0 + 0.5) / 2)
+    assert out["start_return_mean"] == pytest.approx(sum(returns) / 2, abs=1e-5)
+    assert out["start_q_minus_return_mean"] == pytest.approx(
+        (3.0 - returns[0] + 0.5 - returns[1]) / 2, abs=1e-5
+    )
+    assert "start_q_mean" not in value_figures([success, timeout], 10.0)  # no γ: no check
