@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.common import health
-from agents.common.device import configure_cpu, overlaps_branches
+from agents.common.device import configure_cpu
 from hddpg.errors import HddpgError
 from protocol.recorder import ExperienceRecorder
 from services.config import Experiment, load_experiment
@@ -66,7 +66,6 @@ class InProcessLoop:
         self.exp = exp
         spec = exp.spec
         self.core = LearnerCore(exp, seed=derive_seed(exp.run.seed, "replay"))
-        self.core.learner.overlap_branches(overlaps_branches(exp.learner.overlap_branches))
         self.env = make_env(exp.env.scenario, exp.env.config)
         self.policy = exp.agent.make_policy(spec.obs_spec, device="cpu")
         self.policy.seed(derive_seed(exp.run.seed, "sim", "0"))
@@ -154,7 +153,7 @@ class InProcessLoop:
             on_row(row)
 
     def close(self) -> None:
-        self.core.learner.overlap_branches(False)  # ends the branch thread
+        self.core.close()
         self.env.close()
         if self.test_env is not None:
             self.test_env.close()

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from agents.common.batch import Batch
+from agents.common.device import overlaps_branches
 from protocol.messages import ExperienceBatch
 from services.config import Experiment
 from services.learner.rate_limiter import RateLimiter
@@ -67,6 +68,10 @@ class LearnerCore:
         spec = exp.spec
         self.exp = exp
         self.learner = exp.agent.make_learner(spec.obs_spec, device=device)
+        self.overlap = overlaps_branches(exp.learner.overlap_branches)
+        """Whether the update's branches run side by side (``[learner] overlap_branches``;
+        decided after the process set its torch threads)."""
+        self.learner.overlap_branches(self.overlap)
         self.batch_size = int(exp.agent.config.batch_size)
         self.replay = Replay(
             exp.replay_capacity,
@@ -93,7 +98,12 @@ class LearnerCore:
         self.probe: Batch | None = None
         self._probe_seed = seed + 1
 
+    def close(self) -> None:
+        """End the update's branch thread; any later update runs its branches in turn."""
+        self.learner.overlap_branches(False)
+
     # -- experience --------------------------------------------------------------------
+
     def ingest(self, batch: ExperienceBatch) -> Added:
         """Insert one batch that passed the entry check (the codec's and
         ``replay.check``), or that this process made itself (``services.inprocess``)."""

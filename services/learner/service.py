@@ -33,7 +33,7 @@ import torch
 import zenoh
 
 from agents.common import health
-from agents.common.device import configure_cpu, overlaps_branches
+from agents.common.device import configure_cpu
 from hddpg.errors import HddpgError
 from hddpg.provenance import provenance
 from protocol.codec import encode
@@ -96,8 +96,6 @@ class LearnerService(Service):
         self.core = LearnerCore(
             exp, device=self.settings.device, seed=derive_seed(exp.run.seed, "replay")
         )
-        self.overlap = overlaps_branches(self.settings.overlap_branches)
-        self.core.learner.overlap_branches(self.overlap)
         self.experience: queue.Queue[ExperienceBatch] = queue.Queue(self.settings.queue_size)
         self.evals: queue.Queue[EvalResult] = queue.Queue(64)
         self.rejected_experience = Rejects(log, "experience")
@@ -236,7 +234,7 @@ class LearnerService(Service):
             ctx.run_id,
             ctx.experiment.agent.algorithm,
             self.core.learner.device,
-            " (update branches overlapped on 2 threads)" if self.overlap else "",
+            " (update branches overlapped on 2 threads)" if self.core.overlap else "",
             self.core.replay.capacity,
             self.core.rate.min_size,
             self.core.rate.updates_per_insert,
@@ -251,7 +249,7 @@ class LearnerService(Service):
 
     def release(self) -> None:
         self.board.close()
-        self.core.learner.overlap_branches(False)  # ends the branch thread
+        self.core.close()
 
     def _step(self) -> None:
         core = self.core
