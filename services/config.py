@@ -285,6 +285,11 @@ class Experiment:
         return bool(getattr(self.agent.config, "balanced", False))
 
     @property
+    def n_step(self) -> int:
+        """Steps replay chains for each minibatch (h-DDPG's ``meta_n_step``; 1: none)."""
+        return int(getattr(self.agent.config, "meta_n_step", 1))
+
+    @property
     def spec(self) -> EnvSpec:
         if self.env_spec is None:
             raise ConfigError("experiment: the environment spec was not resolved")

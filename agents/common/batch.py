@@ -5,22 +5,45 @@ Thesis units throughout: ``action`` in [-5, 5]. ``rewards`` is the reward vector
 the env's task set (every executed action scored by every task, §4.2); ``meta_reward``
 the compound reward (§5.3.1). ``terminated`` and ``truncated`` are kept apart because
 only a true terminal cuts the bootstrap; a truncated transition bootstraps γ·Q'.
+
+``n_step`` (``NStep``) is what an n-step target needs beyond one transition: the meta
+rewards of up to n steps of the same episode from s_t on, and the state it bootstraps
+from. Replay adds it when built with ``n_step > 1``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Generic
 
 import numpy as np
 import torch
 
 from agents.common.spec import ObsSpec
 from hddpg.errors import HddpgError
-from hddpg.transitions import TransitionColumns
+from hddpg.transitions import A, TransitionColumns
 
 
 class BatchError(HddpgError, ValueError):
     """A batch's arrays have the wrong shape or dtype for the learner's spec."""
+
+
+@dataclass(frozen=True, eq=False)
+class NStep(Generic[A]):
+    """Up to n steps of each transition's episode, for an n-step target.
+
+    ``meta_rewards`` float32 ``(B, n)``: r_m of steps t .. t+n−1, zero past ``steps``;
+    ``steps`` int64 ``(B,)``: how many of them there are (1..n: fewer where the episode
+    ended, or its next steps are not held); ``terminated`` bool ``(B,)``: whether the last
+    of them was a true terminal; ``next_image`` / ``next_sensors``: the state after the
+    last of them, s_t+steps, as ``TransitionColumns`` holds states.
+    """
+
+    meta_rewards: A
+    steps: A
+    terminated: A
+    next_image: A | None
+    next_sensors: A
 
 
 @dataclass(frozen=True)
@@ -29,6 +52,7 @@ class Batch(TransitionColumns[np.ndarray]):
     shapes) as numpy arrays. Images are uint8 ``(B, k, 64, 64)`` or None in the image-free
     variant."""
 
+    n_step: NStep[np.ndarray] | None = field(default=None, repr=False, compare=False)
     checked: bool = field(default=False, repr=False, compare=False)
     """Whether its maker vouches for every shape and dtype, so that ``check`` need not
     run: replay's minibatches are made of its own arrays, whose widths the learner's
@@ -67,6 +91,30 @@ class Batch(TransitionColumns[np.ndarray]):
                 raise BatchError(f"batch.{name}: expected {np.dtype(dtype)} {shape}, got {got}")
         if not spec.image and (self.image is not None or self.next_image is not None):
             raise BatchError("batch.image: expected None for an image-free spec")
+        if self.n_step is not None:
+            self._check_n_step(spec, b)
+
+    def _check_n_step(self, spec: ObsSpec, b: int) -> None:
+        ns = self.n_step
+        assert ns is not None
+        n = ns.meta_rewards.shape[1] if getattr(ns.meta_rewards, "ndim", 0) == 2 else 0
+        expected: dict[str, tuple[tuple[int, ...], type]] = {
+            "meta_rewards": ((b, max(n, 1)), np.float32),
+            "steps": ((b,), np.int64),
+            "terminated": ((b,), np.bool_),
+            "next_sensors": ((b, spec.sensor_dim), np.float32),
+        }
+        if spec.image:
+            expected["next_image"] = ((b, *spec.image_shape), np.uint8)
+        for name, (shape, dtype) in expected.items():
+            arr = getattr(ns, name)
+            if not isinstance(arr, np.ndarray) or arr.shape != shape or arr.dtype != dtype:
+                got = f"{arr.dtype} {arr.shape}" if isinstance(arr, np.ndarray) else repr(arr)
+                raise BatchError(
+                    f"batch.n_step.{name}: expected {np.dtype(dtype)} {shape}, got {got}"
+                )
+        if bool((ns.steps < 1).any()) or bool((ns.steps > n).any()):
+            raise BatchError(f"batch.n_step.steps: expected values in 1..{n}")
 
     def to_tensors(self, device: torch.device) -> TensorBatch:
         """Move to ``device`` (images stay uint8; networks scale them once, inside)."""
@@ -88,9 +136,20 @@ class Batch(TransitionColumns[np.ndarray]):
             next_sensors=t(self.next_sensors),
             terminated=t(self.terminated),
             truncated=t(self.truncated),
+            n_step=None
+            if (ns := self.n_step) is None
+            else NStep(
+                meta_rewards=t(ns.meta_rewards),
+                steps=t(ns.steps),
+                terminated=t(ns.terminated),
+                next_image=images(ns.next_image),
+                next_sensors=t(ns.next_sensors),
+            ),
         )
 
 
 @dataclass(frozen=True)
 class TensorBatch(TransitionColumns[torch.Tensor]):
     """``Batch`` on the learner's device; same fields, torch tensors."""
+
+    n_step: NStep[torch.Tensor] | None = None

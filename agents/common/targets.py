@@ -20,14 +20,18 @@ def hard_update(target: Sequence[torch.Tensor], online: Sequence[torch.Tensor]) 
 
 
 def bootstrapped_target(
-    reward: torch.Tensor, terminated: torch.Tensor, gamma: float, next_value: torch.Tensor
+    reward: torch.Tensor,
+    terminated: torch.Tensor,
+    gamma: float | torch.Tensor,
+    next_value: torch.Tensor,
 ) -> torch.Tensor:
     """y = r + γ·(1 − terminated)·V'(s') — the one place the bootstrap is cut.
 
     Only a true terminal (crash, tip-over, success) cuts it; a truncated transition
     (time limit, stuck) bootstraps γ·Q' like any other, because the state it ends in is
     not terminal, only unobserved further. ``reward`` and ``next_value`` are (B,) or
-    (B, G); ``terminated`` is bool (B,).
+    (B, G); ``terminated`` is bool (B,); ``gamma`` a float or, for an n-step target
+    whose transitions span different step counts, γ^n' per transition (B,).
     """
     alive = (~terminated).to(next_value.dtype)
     if next_value.dim() == 2:

@@ -9,6 +9,9 @@ from agents.common import checks
 from agents.common.config import ContinuousActionConfig, NoiseUnits
 from agents.common.optim import L2Style
 
+MAX_N_STEP = 20
+"""The longest n-step meta target (S_max is 50 steps; replay walks n links a sample)."""
+
 
 @dataclass(frozen=True)
 class HDDPGConfig(ContinuousActionConfig):
@@ -69,7 +72,13 @@ class HDDPGConfig(ContinuousActionConfig):
       "small switching cost"), in training and in tests alike;
     - ``meta_advantage_alpha``: advantage learning (Bellemare et al. 2016), a
       gap-increasing target y_m − α·(max_g Q'_m(s, g) − Q'_m(s, g_t)) (α = 0.9 in the
-      paper; costs one more target conv pass per update).
+      paper; costs one more target conv pass per update);
+    - ``meta_n_step``: n-step meta targets (the issue's n = 3; Rainbow's multi-step
+      returns) — y_m = Σ_{i<n'} γ_m^i r_m,t+i + γ_m^n'·(1 − terminated)·max_g Q'_m(s_t+n', g)
+      over the n' ≤ n steps of the same episode replay holds (the chain stops at the
+      episode's end), uncorrected for the exploratory choices among them, as Rainbow
+      and Ape-X do. One bootstrap per n realised rewards: the max's overestimation
+      compounds over a third of the steps. Costs one more target conv pass per update.
     """
 
     n_actors: int = 4
@@ -109,6 +118,7 @@ class HDDPGConfig(ContinuousActionConfig):
     meta_explore_zeta: float | None = None
     meta_switch_margin: float | None = None
     meta_advantage_alpha: float | None = None
+    meta_n_step: int = 1
     meta_double: bool = False
     meta_grad_clip: float | None = None
     meta_tau: float | None = None
@@ -125,6 +135,12 @@ class HDDPGConfig(ContinuousActionConfig):
             "HDDPGConfig.meta_explore_hold",
             "an integer >= 1",
             self.meta_explore_hold,
+        )
+        checks.require(
+            isinstance(self.meta_n_step, int) and 1 <= self.meta_n_step <= MAX_N_STEP,
+            "HDDPGConfig.meta_n_step",
+            f"an integer in 1..{MAX_N_STEP}",
+            self.meta_n_step,
         )
         checks.require(
             self.meta_loss in ("mse", "huber"),

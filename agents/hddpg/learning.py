@@ -8,7 +8,8 @@ lists the meta update first; we follow the text and the issue):
             y_b,g = r_b,g + γ_b·(1 − terminated)·Q'_b,g(s', π'_{g*}(s'))   (eq 4.2)
             y_m   = r_m + γ_m·(1 − terminated)·max_g Q'_m(s', g)             (eq 5.2)
             (``meta_double``: Q'_m(s', argmax_g Q_m(s', g)), Double DQN;
-             ``meta_advantage_alpha``: − α·(max_g Q'_m(s, g) − Q'_m(s, g_t)))
+             ``meta_advantage_alpha``: − α·(max_g Q'_m(s, g) − Q'_m(s, g_t));
+             ``meta_n_step``: n' ≤ n rewards, then γ_m^n' bootstraps from s_t+n')
 2. basic critic  minimise mean Σ_g (Q_b,g(s, a) − y_b,g)² + L2              (eq 4.1)
 3. actors   each actor g ascends ∇_a Q_b,g(s, a)|_{a=π_g(s)} · ∇ π_g(s)    (eq 4.3)
 4. meta critic   minimise mean (Q_m(s, g_t) − y_m)² + L2, g_t = the actor that
@@ -124,16 +125,12 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
         """(y_m (B,) of eq 5.2, y_b (B, G) of eq 4.2), from the target networks."""
         t = self.targets
         maps = t.acting.shared_maps(tb.next_image)
-        q_meta = t.acting.meta_q(maps, tb.next_sensors)
-        if self.config.meta_double:  # g* by the online meta critic, valued by the target
-            online = self.networks.acting
-            g_star = online.meta_q(online.shared_maps(tb.next_image), tb.next_sensors).argmax(1)
-            next_value = q_meta.gather(1, g_star.unsqueeze(1)).squeeze(1)
+        gamma = self.config.meta_gamma
+        if self.config.meta_n_step == 1:
+            next_value = self._meta_value(maps, tb.next_image, tb.next_sensors)
+            y_meta = bootstrapped_target(tb.meta_reward, tb.terminated, gamma, next_value)
         else:
-            next_value = q_meta.max(dim=1).values
-        y_meta = bootstrapped_target(
-            tb.meta_reward, tb.terminated, self.config.meta_gamma, next_value
-        )
+            y_meta = self._n_step_target(tb)
         alpha = self.config.meta_advantage_alpha
         if alpha:  # advantage learning: the acted choice's target lowered by its gap in s
             q_now = t.acting.meta_q(t.acting.shared_maps(tb.image), tb.sensors)
@@ -143,6 +140,35 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
         q_basic = t.basic_critic(features, t.acting.action(self.target_actor(), features))
         y_basic = bootstrapped_target(tb.rewards, tb.terminated, self.config.basic_gamma, q_basic)
         return y_meta, y_basic
+
+    def _meta_value(
+        self, maps: list[torch.Tensor], image: torch.Tensor | None, sensors: torch.Tensor
+    ) -> torch.Tensor:
+        """The bootstrap value of a next state (B,): max_g Q'_m, or with ``meta_double``
+        the target's value of the online meta critic's choice. ``maps``: the target's."""
+        q_meta = self.targets.acting.meta_q(maps, sensors)
+        if not self.config.meta_double:
+            return q_meta.max(dim=1).values
+        online = self.networks.acting  # g* by the online meta critic, valued by the target
+        g_star = online.meta_q(online.shared_maps(image), sensors).argmax(1)
+        return q_meta.gather(1, g_star.unsqueeze(1)).squeeze(1)
+
+    def _n_step_target(self, tb: TensorBatch) -> torch.Tensor:
+        """y_m over the n' steps replay chained (``Batch.n_step``): the discounted rewards,
+        then γ_m^n'·(1 − terminated)·V'(s_t+n')."""
+        ns = tb.n_step
+        if ns is None:
+            raise BatchError("batch.n_step: meta_n_step > 1 needs replay built with n_step")
+        n = ns.meta_rewards.shape[1]
+        if n > self.config.meta_n_step:
+            raise BatchError(f"batch.n_step: {n} steps, more than meta_n_step")
+        gamma = self.config.meta_gamma
+        powers = gamma ** torch.arange(n, device=ns.meta_rewards.device, dtype=torch.float32)
+        returns = (ns.meta_rewards * powers).sum(dim=1)
+        maps = self.targets.acting.shared_maps(ns.next_image)
+        value = self._meta_value(maps, ns.next_image, ns.next_sensors)
+        discount = torch.pow(torch.tensor(gamma, device=value.device), ns.steps.float())
+        return bootstrapped_target(returns, ns.terminated, discount, value)
 
     def basic_critic_loss(
         self, tb: TensorBatch, maps: list[torch.Tensor], y_basic: torch.Tensor

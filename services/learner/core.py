@@ -82,6 +82,7 @@ class LearnerCore:
             action_dim=int(exp.agent.config.action_dim),
             balanced=exp.balanced,
             frames_per_transition=exp.learner.frames_per_transition,
+            n_step=exp.n_step,
             seed=seed,
         )
         self.rate = RateLimiter(

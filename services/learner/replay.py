@@ -18,6 +18,13 @@ transitions chosen by each actor, with ``agents.common.sampling.balanced_counts`
 deciding the counts (M mod G leftover slots go to random distinct actors). A per-actor
 index with O(1) insert and removal makes a balanced draw cost O(M), not O(capacity).
 
+With ``n_step > 1`` (an n-step meta target, ``HDDPGConfig.meta_n_step``) replay also
+links each transition to the next step of its episode (``services.learner.chains``) and
+hands every minibatch its ``Batch.n_step``: the meta rewards of up to n steps and the
+state after them. A chain stops at the episode's end, at a lost message, at a dropped
+transition, and where the next step's frames are no longer held, so an n-step target is
+never built across two episodes or from a state replay does not have.
+
 Lost and duplicate messages are counted per ``(sim, incarnation)`` by sequence number
 (``protocol.reassembly.SequenceTracker``, as every receiver counts them); a duplicate is
 dropped whole, a transition whose frames are not held (sent in a lost
@@ -37,11 +44,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.common.batch import Batch
+from agents.common.batch import Batch, NStep
 from agents.common.sampling import balanced_counts
 from protocol.errors import ProtocolError
 from protocol.messages import ExperienceBatch
 from protocol.reassembly import FrameStore, ReceiveStats, SequenceTracker
+from services.learner.chains import Chains
 
 
 @dataclass
@@ -109,7 +117,8 @@ class Replay:
 
     ``frame_stack`` is k on the wire (0: the image-free variant, no frames);
     ``n_rewards`` the reward vector's width G; ``n_actors`` the number of actors whose
-    ids appear in ``actor`` (DQN: its four skills).
+    ids appear in ``actor`` (DQN: its four skills); ``n_step`` the most steps a
+    minibatch's ``n_step`` columns span (1: none).
     """
 
     def __init__(
@@ -124,10 +133,15 @@ class Replay:
         balanced: bool = False,
         frame_shape: tuple[int, int] = (64, 64),
         frames_per_transition: float = 1.1,
+        n_step: int = 1,
         seed: int = 0,
     ) -> None:
         if capacity < 1:
             raise ValueError(f"replay capacity must be >= 1, got {capacity}")
+        if n_step < 1:
+            raise ValueError(f"replay n_step must be >= 1, got {n_step}")
+        self.n_step = n_step
+        self.chains = Chains(capacity) if n_step > 1 else None
         self.capacity = capacity
         self.k = frame_stack
         self.n_rewards, self.n_actors = n_rewards, n_actors
@@ -225,7 +239,8 @@ class Replay:
         if self.sequences.repeats(source, batch.seq):
             st.duplicate_messages += 1
             return Added(0, 0, np.zeros(0, np.int64), duplicate=True)
-        st.lost_messages += self.sequences.advance(source, batch.seq)
+        lost = self.sequences.advance(source, batch.seq)
+        st.lost_messages += lost
         st.messages += 1
         n = len(batch)
         keep = np.ones(n, dtype=bool)
@@ -259,6 +274,12 @@ class Replay:
                 self.index.add(pos, batch.actor[rows])
             self.cursor = int(pos[-1] + 1) % self.capacity
             self.size = min(self.capacity, self.size + m)
+        if self.chains is not None:
+            row_pos = np.full(n, -1, dtype=np.int64)
+            if m:
+                row_pos[rows] = pos
+            done = np.asarray(batch.terminated | batch.truncated, dtype=np.bool_)
+            self.chains.add(source, row_pos, done, contiguous=lost == 0)
         st.transitions += m
         st.episodes += episodes
         return Added(m, episodes, batch.weights_version[rows])
@@ -306,17 +327,16 @@ class Replay:
         must not change the training batches that follow)."""
         rng = self.rng if rng is None else rng
         idx = self._draw(batch_size, rng)
+        horizon = self.frames_written - self.frame_capacity
         if self.k:
-            stale = self.oldest_frame[idx] < self.frames_written - self.frame_capacity
+            stale = self.oldest_frame[idx] < horizon
             for _ in range(8):  # frames overwritten under a transition not yet evicted (rare)
                 if not stale.any():
                     break
                 idx[stale] = self._redraw(idx[stale], rng)
-                stale = self.oldest_frame[idx] < self.frames_written - self.frame_capacity
+                stale = self.oldest_frame[idx] < horizon
             idx = idx[~stale]
-            stack = self.stack_slots[idx]
-            next_stack = np.concatenate([stack[:, 1:], self.next_slot[idx, None]], axis=1)
-            image, next_image = self.frames.gather(stack), self.frames.gather(next_stack)
+            image, next_image = self._images(idx)
         else:
             image = next_image = None
         return Batch(  # replay's own arrays, of the widths ``check`` held every batch to
@@ -330,7 +350,49 @@ class Replay:
             next_sensors=self.next_sensors[idx],
             terminated=self.terminated[idx],
             truncated=self.truncated[idx],
+            n_step=self._n_step(idx, horizon) if self.chains is not None else None,
             checked=True,
+        )
+
+    def _images(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The stacks of s_t and s_t+1 of the transitions at ``idx``, from the frames."""
+        assert self.frames is not None
+        return self.frames.gather(self.stack_slots[idx]), self._next_images(idx)
+
+    def _next_images(self, idx: np.ndarray) -> np.ndarray:
+        """The stacks of s_t+1 (``next_stack = stack[1:] + [new]``) at ``idx``."""
+        assert self.frames is not None
+        stack = self.stack_slots[idx]
+        return self.frames.gather(np.concatenate([stack[:, 1:], self.next_slot[idx, None]], 1))
+
+    def _n_step(self, idx: np.ndarray, horizon: int) -> NStep[np.ndarray]:
+        """Follow each transition's chain for up to ``n_step`` steps (module docstring)."""
+        assert self.chains is not None
+        b, n = len(idx), self.n_step
+        rewards = np.zeros((b, n), np.float32)
+        rewards[:, 0] = self.meta_reward[idx]
+        steps = np.ones(b, np.int64)
+        end = idx.copy()
+        going = ~(self.terminated[idx] | self.truncated[idx])
+        for j in range(1, n):
+            nxt = np.where(going, self.chains.next(end), -1)
+            ok = nxt >= 0
+            if self.k:
+                ok[ok] = self.oldest_frame[nxt[ok]] >= horizon
+            if not ok.any():
+                break
+            at = nxt[ok]
+            rewards[ok, j] = self.meta_reward[at]
+            steps[ok] += 1
+            end[ok] = at
+            going = ok.copy()
+            going[ok] = ~(self.terminated[at] | self.truncated[at])
+        return NStep(
+            meta_rewards=rewards,
+            steps=steps,
+            terminated=self.terminated[end],
+            next_image=self._next_images(end) if self.k else None,
+            next_sensors=self.next_sensors[end],
         )
 
     def _draw(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
@@ -370,6 +432,8 @@ class Replay:
             "seq_incarnation": np.asarray([i for _, i in self.next_seq], dtype=np.uint64),
             "seq_next": np.asarray(list(self.next_seq.values()), dtype=np.int64),
         }
+        if self.chains is not None:
+            out["successor_row"] = self.chains.rows(order)
         if self.k:
             held = np.asarray(
                 [s for s, key in enumerate(self.frame_keys) if key is not None], dtype=np.int64
@@ -402,18 +466,19 @@ class Replay:
         ):
             self.next_seq[(str(s), int(i))] = int(nxt)
         n = min(len(arrays["actor"]), self.capacity)
-        rows = slice(len(arrays["actor"]) - n, None)  # the newest n if capacity shrank
+        first = len(arrays["actor"]) - n
+        rows = slice(first, None)  # the newest n if capacity shrank
         slots = next_slot = None
         if self.k:
             new = self._load_frames(arrays)
             slots, next_slot = new[arrays["stack_frames"][rows]], new[arrays["next_frame"][rows]]
-        pos = np.arange(n)
+        pos = kept = np.arange(n)
         for name in ("sensors", "next_sensors", "action", "actor", "rewards", "meta_reward",
                      "terminated", "truncated"):  # fmt: skip
             getattr(self, name)[pos] = arrays[name][rows]
         if self.k:
             keep = (slots >= 0).all(axis=1) & (next_slot >= 0)
-            pos = pos[keep]
+            pos = kept = pos[keep]
             self.stack_slots[: len(pos)] = slots[keep]
             self.next_slot[: len(pos)] = next_slot[keep]
             refs = np.concatenate([slots[keep], next_slot[keep, None]], axis=1)
@@ -423,6 +488,12 @@ class Replay:
                 arr = getattr(self, name)
                 arr[: len(pos)] = arr[pos]
             n = len(pos)
+        if self.chains is not None:  # a checkpoint without links: n-step starts afresh
+            saved = len(arrays["actor"])
+            where = np.full(saved, -1, dtype=np.int64)  # saved row -> its position now
+            where[first + kept] = np.arange(n)
+            links = arrays["successor_row"] if "successor_row" in arrays else np.full(saved, -1)
+            self.chains.load(where, np.asarray(links, dtype=np.int64))
         self.size, self.cursor = n, n % self.capacity
         if self.index is not None:
             self.index.add(np.arange(n), self.actor[:n])

@@ -347,3 +347,83 @@ def test_advantage_learning_lowers_the_meta_target_by_alpha_times_the_acted_choi
     torch.testing.assert_close(y_basic_gapped, y_basic)  # the basic level is untouched
     with pytest.raises(ConfigError, match="meta_advantage_alpha"):
         HDDPGConfig(meta_advantage_alpha=1.5)
+
+
+def _with_n_step(batch, rewards, steps, terminated, next_sensors):
+    """``batch`` with ``Batch.n_step`` columns (image-free), as replay would hand them."""
+    from dataclasses import replace
+
+    from agents.common.batch import NStep
+
+    n_step = NStep(
+        meta_rewards=np.asarray(rewards, np.float32),
+        steps=np.asarray(steps, np.int64),
+        terminated=np.asarray(terminated, np.bool_),
+        next_image=None,
+        next_sensors=np.asarray(next_sensors, np.float32),
+    )
+    return replace(batch, n_step=n_step)
+
+
+def test_n_step_meta_target_discounts_each_reward_and_bootstraps_after_the_last(make_batch):
+    """y_m = Σ_{i<n'} γ^i r_t+i + γ^n'·(1 − terminated)·max_g Q'_m(s_t+n', g), per row."""
+    rng = np.random.default_rng(0)
+    config = HDDPGConfig(batch_size=4, meta_n_step=3)
+    learner = HDDPGLearner(config, SENSORS, device="cpu")
+    warm = make_batch(SENSORS, 4, 4, rng)
+    learner.update(_with_n_step(warm, np.zeros((4, 3)), [1] * 4, [False] * 4, rng.random((4, 6))))
+    rewards = np.array([[1.0, -0.01, 10.0], [-0.01, 0.0, 0.0], [-0.01, -5.0, 0.0], [2.0, 3.0, 4.0]])
+    steps, terminated = [3, 1, 2, 3], [False, False, True, False]
+    ends = rng.random((4, 6)).astype(np.float32)
+    batch = _with_n_step(make_batch(SENSORS, 4, 4, rng), rewards, steps, terminated, ends)
+    y_meta, y_basic = learner.td_targets(batch.to_tensors(learner.device))
+
+    max_q = mlp(scaled_sensors(ends, config.sensor_scale), learner.targets.acting.meta_critic)
+    g = 0.99
+    expected = [
+        1.0 - 0.01 * g + 10.0 * g**2 + g**3 * max_q[0].max(),
+        -0.01 + g * max_q[1].max(),
+        -0.01 - 5.0 * g,  # the episode ended in a crash: no bootstrap
+        2.0 + 3.0 * g + 4.0 * g**2 + g**3 * max_q[3].max(),
+    ]
+    np.testing.assert_allclose(y_meta.numpy(), expected, rtol=1e-5, atol=1e-5)
+    one_step = HDDPGLearner(HDDPGConfig(batch_size=4), SENSORS, device="cpu")
+    one_step.load_state_dict(learner.state_dict())
+    _, y_basic_one = one_step.td_targets(batch.to_tensors(learner.device))
+    torch.testing.assert_close(y_basic, y_basic_one)  # the basic level stays one-step
+
+
+def test_an_n_step_target_of_one_step_is_the_one_step_target_bit_for_bit(make_batch):
+    rng = np.random.default_rng(1)
+    plain = HDDPGLearner(HDDPGConfig(batch_size=8), SENSORS, device="cpu")
+    plain.update(make_batch(SENSORS, 4, 8, rng))
+    n_step = HDDPGLearner(HDDPGConfig(batch_size=8, meta_n_step=3), SENSORS, device="cpu")
+    n_step.load_state_dict(plain.state_dict())
+    batch = make_batch(SENSORS, 4, 8, rng, terminated=np.arange(8) % 3 == 0)
+    rewards = np.zeros((8, 3))
+    rewards[:, 0] = batch.meta_reward
+    chained = _with_n_step(batch, rewards, [1] * 8, batch.terminated, batch.next_sensors)
+    y_plain, _ = plain.td_targets(batch.to_tensors(plain.device))
+    y_chained, _ = n_step.td_targets(chained.to_tensors(plain.device))
+    assert torch.equal(y_plain, y_chained)
+
+
+def test_n_step_settings_are_checked():
+    with pytest.raises(ConfigError, match="meta_n_step"):
+        HDDPGConfig(meta_n_step=0)
+    with pytest.raises(ConfigError, match="meta_n_step"):
+        HDDPGConfig(meta_n_step=21)
+    with pytest.raises(ConfigError, match="meta_n_step"):
+        HDDPGConfig(meta_n_step=2.5)  # type: ignore[arg-type]
+
+
+def test_an_n_step_learner_refuses_a_batch_without_its_chains(make_batch):
+    from agents.common.batch import BatchError
+
+    learner = HDDPGLearner(HDDPGConfig(batch_size=4, meta_n_step=3), SENSORS, device="cpu")
+    with pytest.raises(BatchError, match="n_step"):
+        learner.update(make_batch(SENSORS, 4, 4, np.random.default_rng(0)))
+    batch = make_batch(SENSORS, 4, 4, np.random.default_rng(0))
+    bad = _with_n_step(batch, np.zeros((4, 3)), [0, 1, 1, 1], [False] * 4, np.zeros((4, 6)))
+    with pytest.raises(BatchError, match="steps"):
+        learner.update(bad)

@@ -39,24 +39,28 @@ SMALL = {
 
 
 @pytest.mark.parametrize(
-    "config",
+    ("config", "settings"),
     [
-        "hddpg_approach_target",
-        "multi_ddpg_basic3",
-        "dqn_doorway_escape",
-        "ddpg_approach_object",
-        "td3_approach_object",
+        ("hddpg_approach_target", {}),
+        ("hddpg_approach_target", {"meta_n_step": 3}),  # replay chains the meta rewards
+        ("multi_ddpg_basic3", {}),
+        ("dqn_doorway_escape", {}),
+        ("ddpg_approach_object", {}),
+        ("td3_approach_object", {}),
     ],
+    ids=["hddpg", "hddpg-n-step", "multi_ddpg", "dqn", "ddpg", "td3"],
 )
-def test_experience_from_a_real_simulator_trains_and_tests_the_algorithm(config):
+def test_experience_from_a_real_simulator_trains_and_tests_the_algorithm(config, settings):
     data = load_toml(f"configs/{config}.toml")
     name = data["agent"]["algorithm"]
     data["agent"].update(SMALL[name], batch_size=8, learning_starts=8, replay_capacity=1000)
+    data["agent"].update(settings)
     data["env"].update(image=False, max_steps=12)
     data.setdefault("learner", {}).update(replay_capacity=1000)
     exp = experiment_from_mapping(data)
     policy = algorithm(name).make_policy(exp.agent.config, exp.spec.obs_spec)
     core = LearnerCore(exp, device="cpu")
+    assert core.replay.n_step == settings.get("meta_n_step", 1)
     env = make_env(exp.env.scenario, exp.env.config)
     rec = ExperienceRecorder("s0", frame_stack=0)
     obs, _ = env.reset(seed=1)
