@@ -5,7 +5,7 @@ so adding an algorithm is a folder under ``agents/`` and one line of ``ALGORITHM
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Generic, Protocol, TypeAlias, TypeVar
 
@@ -64,7 +64,10 @@ class AlgorithmSpec(Generic[C, P, L]):
     Every method takes any ``AgentConfig`` (what an experiment file holds) and checks that
     it is exactly this algorithm's ``C`` (a subclass is another algorithm's config: TD3's
     is DDPG's plus three settings). ``eval_policy_cls`` is the policy the evaluator and
-    the held-out tests act with, noise-free (None: ``policy_cls``)."""
+    the held-out tests act with, noise-free (None: ``policy_cls``). ``chooser_gamma`` reads
+    the discount of the critic that chooses among actors (h-DDPG's meta critic, DQN's Q
+    over its fixed skills; None: the algorithm has no such choice), which the held-out
+    tests' Monte-Carlo check of the chooser's values needs."""
 
     name: str
     config_cls: type[C]
@@ -73,6 +76,7 @@ class AlgorithmSpec(Generic[C, P, L]):
     tests: Tests[C]
     label: str
     eval_policy_cls: PolicyFactory[C, P] | None = None
+    chooser_gamma_of: Callable[[C], float] | None = None
 
     def config(self, config: AgentConfig) -> C:
         """``config`` as this algorithm's config, or a ``ConfigError`` naming both."""
@@ -101,6 +105,11 @@ class AlgorithmSpec(Generic[C, P, L]):
     ) -> L:
         """The learner the learner service updates."""
         return self.learner_cls(self.config(config), spec, device)
+
+    def chooser_gamma(self, config: AgentConfig) -> float | None:
+        """The discount of the critic that chooses among actors (None: no chooser)."""
+        read = self.chooser_gamma_of
+        return None if read is None else float(read(self.config(config)))
 
     # -- what it is tested on (``agents.common.evaluation``) ----------------------------
     def tests_basic(self, config: AgentConfig) -> bool:
@@ -144,9 +153,23 @@ ALGORITHMS: dict[str, AnyAlgorithm] = {
         "multi-DDPG",
     ),
     "hddpg": AlgorithmSpec(
-        "hddpg", HDDPGConfig, HDDPGPolicy, HDDPGLearner, ActorPerTask(compound_task=True), "h-DDPG"
+        "hddpg",
+        HDDPGConfig,
+        HDDPGPolicy,
+        HDDPGLearner,
+        ActorPerTask(compound_task=True),
+        "h-DDPG",
+        chooser_gamma_of=lambda c: c.meta_gamma,
     ),
-    "dqn": AlgorithmSpec("dqn", DQNConfig, DQNPolicy, DQNLearner, FixedSkills("DQN"), "DQN"),
+    "dqn": AlgorithmSpec(
+        "dqn",
+        DQNConfig,
+        DQNPolicy,
+        DQNLearner,
+        FixedSkills("DQN"),
+        "DQN",
+        chooser_gamma_of=lambda c: c.gamma,
+    ),
     "td3": AlgorithmSpec("td3", TD3Config, DDPGPolicy, TD3Learner, OneActor(), "TD3"),
 }
 

@@ -49,16 +49,6 @@ from services.evaluator.testing import Episode, choice_figures, value_figures
 from tools.saved import open_run, policy_and_env, saved_weights
 
 
-def chooser_gamma(config: Any) -> float | None:
-    """The discount of the critic that chooses among actors (h-DDPG's meta critic, DQN's
-    Q over its fixed skills): what the Monte-Carlo check of ``value_figures`` needs."""
-    for name in ("meta_gamma", "gamma"):
-        value = getattr(config, name, None)
-        if isinstance(value, float):
-            return value
-    return None
-
-
 def run_heldout(
     exp: Any,
     weights: dict[str, np.ndarray],
@@ -94,7 +84,7 @@ def run_heldout(
         run,
         by_return=exp.test_return,
         success_reward=exp.env.config.meta_reward,
-        gamma=chooser_gamma(exp.agent.config),
+        gamma=exp.agent.spec.chooser_gamma(exp.agent.config),
         choices=policy.n_actors > 1,  # DDPG has one actor: no choice to report
     )
     return {**figures, "_trajectories": trajectories}

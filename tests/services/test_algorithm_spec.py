@@ -166,3 +166,14 @@ def test_the_name_check_finds_a_comparison_written_any_of_these_ways():
     assert _algorithm_names_compared(
         ast.parse(code), {"ddpg", "hddpg", "dqn", "td3", "multi_ddpg"}
     ) == [1, 2, 3, 4]
+
+
+def test_the_spec_says_which_discount_the_chooser_of_actors_uses():
+    from agents.dqn.config import DQNConfig
+    from agents.hddpg.config import HDDPGConfig
+
+    assert ALGORITHMS["hddpg"].chooser_gamma(HDDPGConfig(meta_gamma=0.95)) == 0.95
+    assert ALGORITHMS["dqn"].chooser_gamma(DQNConfig(gamma=0.9)) == 0.9
+    assert ALGORITHMS["ddpg"].chooser_gamma(DDPGConfig()) is None  # one actor: no choice
+    with pytest.raises(ConfigError, match="hddpg takes"):
+        ALGORITHMS["hddpg"].chooser_gamma(DQNConfig())
