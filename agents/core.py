@@ -26,6 +26,7 @@ import numpy.typing as npt
 
 from agents.common.batch import Batch
 from agents.common.spec import Observation
+from hddpg.metrics import Figures
 
 __all__ = [
     "AgentConfig",
@@ -142,8 +143,9 @@ class Learner(Protocol):
         """M: the minibatch size ``update`` expects."""
         ...
 
-    def update(self, batch: Batch) -> dict[str, float]:
-        """One update on a minibatch; the scalars to log (losses, mean Q)."""
+    def update(self, batch: Batch) -> Figures:
+        """One update on a minibatch; its figures to log, each a loss or a mean Q
+        (``agents.common.learning.metrics``)."""
         ...
 
     def health(self, probe: Batch) -> dict[str, float]:

@@ -6,11 +6,12 @@ Every process of a run writes its own folder of event files (``torch.utils.tenso
 
 ```
 runs/<run>/tb/learner/     step = the learner's update count
-    learner/<gauge>          updates_per_s, achieved_u, target_u, replay_size, policy
+    learner/<name>           updates_per_s, achieved_u, target_u, replay_size, policy
                              lag (policy_lag_versions_mean/max, policy_lag_updates_mean/max),
                              inserts_per_s, episodes_per_s, waiting_fraction, ... (every
-                             plain learner gauge), and the counters episodes and
-                             transitions_inserted (to read an update count as episodes)
+                             learner gauge), and every learner counter: episodes and
+                             transitions_inserted (to read an update count as episodes),
+                             lost_messages, rejected_experience, ...
     exploration/epsilon, exploration/sigma_<g>
     loss/<name>              the learner's update metrics (critic, actor, meta losses)
     q/<name>                 Q means: q_mean_<g> per head, q_mean, meta_q_mean
@@ -27,8 +28,11 @@ runs/<run>/tb/sim-<i>/     step = the global episode (the learner's count, from 
     sim/env_steps_per_s, sim/return_mean, sim/env_steps, sim/episodes, sim/credit_wait_s
 ```
 
+Which tag a figure gets is its declared family (``hddpg/metrics.py``, ``figure_tag``),
+never its name: a gauge or counter recorded in one line at the place that knows it
+reaches the Metrics message and these files alike (``board=False``: the wire only).
 One metrics message and one scalar per name agree exactly (float32 in the file): the
-learner writes the gauges of each Metrics message it publishes, at the update count
+learner writes the figures of each Metrics message it publishes, at the update count
 that message carries. ``[run].tensorboard = false`` turns the files off.
 
 A learner resumed from a checkpoint older than its last events writes them with
@@ -45,18 +49,13 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from hddpg.metrics import Family, Figure, Figures
 from runstore.folder import RunFolder
 
 log = logging.getLogger("board")
 
 FLUSH_S = 5.0
 """How often the writer's thread flushes events to disk (TensorBoard sees them then)."""
-
-EXPLORATION = ("epsilon",)
-FAMILIES = ("loss", "q", "health")
-SIM_GAUGES = ("env_steps_per_s", "return_mean")
-SIM_COUNTERS = ("env_steps", "episodes", "credit_wait_s")
-LEARNER_COUNTERS = ("episodes", "transitions_inserted")
 
 
 def writer_name(service: str, instance: str) -> str:
@@ -72,9 +71,18 @@ class Board:
     turned off (``[run].tensorboard = false``) or when tensorboard is not installed."""
 
     def __init__(
-        self, folder: RunFolder, name: str, *, enabled: bool = True, purge_step: int | None = None
+        self,
+        folder: RunFolder,
+        name: str,
+        *,
+        section: str | None = None,
+        enabled: bool = True,
+        purge_step: int | None = None,
     ) -> None:
+        """``section``: the tag group of the process's own counters and gauges
+        (``learner``, ``sim``; the writer's name by default)."""
         self.path = folder.path / "tb" / name
+        self.section = section or name
         self.writer: Any = None
         if not enabled:
             return
@@ -89,7 +97,8 @@ class Board:
     def of_service(cls, ctx: Any, *, purge_step: int | None = None) -> Board:
         """The board of a service process (``services.runtime.ServiceContext``)."""
         name = writer_name(ctx.service, ctx.instance)
-        return cls(ctx.folder, name, enabled=ctx.experiment.run.tensorboard, purge_step=purge_step)
+        enabled = ctx.experiment.run.tensorboard
+        return cls(ctx.folder, name, section=ctx.service, enabled=enabled, purge_step=purge_step)
 
     @property
     def enabled(self) -> bool:
@@ -106,6 +115,11 @@ class Board:
             if math.isfinite(v):
                 self.writer.add_scalar(tag, v, global_step=int(step))
 
+    def figures(self, step: int, figures: Figures) -> None:
+        """Write the figures recorded for TensorBoard at ``step``, each under its
+        family's tag (``figure_tag``)."""
+        self.scalars(step, figure_scalars(self.section, figures))
+
     def flush(self) -> None:
         if self.writer is not None:
             self.writer.flush()
@@ -119,35 +133,18 @@ class Board:
 # ------------------------------------------------------------ what each service writes
 
 
-def _family_tag(name: str) -> str | None:
-    """``loss.critic`` -> ``loss/critic`` for the dotted families (None otherwise)."""
-    family, dot, rest = name.partition(".")
-    return f"{family}/{rest}" if dot and family in FAMILIES else None
+def figure_tag(section: str, figure: Figure) -> str:
+    """A figure's tag, by its declared family (hddpg/metrics.py): the service's own
+    counters and gauges under ``<section>/`` (``learner/``, ``sim/``), the others under
+    their family (``loss/``, ``q/``, ``exploration/``, ``health/``)."""
+    if figure.family in (Family.COUNTER, Family.GAUGE):
+        return f"{section}/{figure.name}"
+    return f"{figure.family}/{figure.name}"
 
 
-def learner_scalars(
-    counters: Mapping[str, float], gauges: Mapping[str, float | None]
-) -> dict[str, float | None]:
-    """The learner's figures of one Metrics message (health.* excepted: see
-    ``health_scalars``, written at the update it was measured)."""
-    out: dict[str, float | None] = {}
-    for name, value in gauges.items():
-        if name.startswith("health."):
-            continue
-        tag = _family_tag(name)
-        if tag is None:
-            is_exploration = name in EXPLORATION or name.startswith("sigma_")
-            tag = f"exploration/{name}" if is_exploration else f"learner/{name}"
-        out[tag] = value
-    for name in LEARNER_COUNTERS:
-        if name in counters:
-            out[f"learner/{name}"] = counters[name]
-    return out
-
-
-def health_scalars(values: Mapping[str, float]) -> dict[str, float]:
-    """One network-health measurement (agents/common/health.py names) as ``health/...``."""
-    return {f"health/{k}": v for k, v in values.items() if isinstance(v, int | float)}
+def figure_scalars(section: str, figures: Figures) -> dict[str, float | None]:
+    """``tag -> value`` of the figures recorded for TensorBoard (``board=True``)."""
+    return {figure_tag(section, f): f.value for f in figures.figures() if f.board}
 
 
 def eval_scalars(result: Any, task_names: tuple[str, ...] = ()) -> dict[str, float | None]:
@@ -167,13 +164,4 @@ def eval_scalars(result: Any, task_names: tuple[str, ...] = ()) -> dict[str, flo
         out[f"{kind}/{name}/reward_per_action"] = p
     for key, value in (result.details or {}).items():
         out[f"{kind}/{key.replace('.', '/')}"] = value
-    return out
-
-
-def sim_scalars(
-    counters: Mapping[str, float], gauges: Mapping[str, float | None]
-) -> dict[str, float | None]:
-    """A simulator's Metrics message: steps/s, mean return of the last episodes, totals."""
-    out: dict[str, float | None] = {f"sim/{k}": gauges.get(k) for k in SIM_GAUGES}
-    out.update({f"sim/{k}": counters[k] for k in SIM_COUNTERS if k in counters})
     return out

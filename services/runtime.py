@@ -30,6 +30,7 @@ import numpy as np
 import zenoh
 
 from hddpg.logs import check_log_level, setup_logging
+from hddpg.metrics import Figures
 from protocol.codec import encode
 from protocol.errors import ProtocolError, SessionError
 from protocol.keys import Keys, validate_name
@@ -368,17 +369,17 @@ class MetricsReporter:
     def due(self) -> bool:
         return self._now() >= self._next
 
-    def publish(
-        self, counters: Mapping[str, int | float], gauges: Mapping[str, float | None]
-    ) -> None:
+    def publish(self, figures: Figures) -> None:
+        """One Metrics message of ``figures``: each in the section and under the name its
+        family gives it (``hddpg/metrics.py``)."""
         self._next = self._now() + self.period_s
         msg = Metrics(
             service=self.ctx.service,
             instance=self.ctx.instance,
             run=self.ctx.run_id,
             time_s=time.time(),
-            counters={k: _counter(v) for k, v in counters.items()},
-            gauges={k: _gauge(v) for k, v in gauges.items()},
+            counters={k: _counter(v) for k, v in figures.counters().items()},
+            gauges={k: _gauge(v) for k, v in figures.gauges().items()},
         )
         self.publisher.put(encode(msg))
 

@@ -31,6 +31,7 @@ from agents.common.targets import soft_update
 from agents.common.weights import WeightsError, export_weights
 from agents.core import AgentConfig, Exploration, LearnerState
 from hddpg.errors import ConfigError
+from hddpg.metrics import Family, Figures
 
 __all__ = ["Exploration", "LearnerBase", "metrics", "named"]
 
@@ -101,7 +102,7 @@ class LearnerBase(Generic[C, N]):
         self.branches = Branches(parallel=on)
 
     # -- the contract ---------------------------------------------------------------
-    def update(self, batch: Batch) -> dict[str, float]:  # pragma: no cover - abstract
+    def update(self, batch: Batch) -> Figures:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def health(self, probe: Batch) -> dict[str, float]:
@@ -250,10 +251,18 @@ def named(module: nn.Module, prefix: str) -> list[tuple[str, nn.Parameter]]:
     return [(f"{prefix}.{n}", p) for n, p in module.named_parameters()]
 
 
-def metrics(**values: torch.Tensor | float) -> dict[str, float]:
-    """Scalars for logging, with one device sync for all of them."""
-    tensors = {k: v.detach().float().reshape(()) for k, v in values.items() if torch.is_tensor(v)}
-    out = {k: float(v) for k, v in values.items() if not torch.is_tensor(v)}
-    if tensors:
-        out.update(zip(tensors, torch.stack(list(tensors.values())).tolist(), strict=True))
+def metrics(
+    *,
+    loss: Mapping[str, torch.Tensor | float] | None = None,
+    q: Mapping[str, torch.Tensor | float] | None = None,
+) -> Figures:
+    """An update's figures for logging, each declared a loss or a mean Q (the services
+    file them by that family, ``hddpg/metrics.py``), with one device sync for all."""
+    declared = [(k, v, Family.LOSS) for k, v in (loss or {}).items()]
+    declared += [(k, v, Family.Q) for k, v in (q or {}).items()]
+    tensors = [v.detach().float().reshape(()) for _, v, _ in declared if torch.is_tensor(v)]
+    synced = iter(torch.stack(tensors).tolist() if tensors else [])
+    out = Figures()
+    for name, value, family in declared:
+        out.record(name, next(synced) if torch.is_tensor(value) else float(value), family)
     return out

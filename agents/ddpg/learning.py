@@ -30,6 +30,7 @@ from agents.common.targets import bootstrapped_target
 from agents.ddpg.config import DDPGConfig
 from agents.ddpg.networks import DDPGNetworks
 from hddpg.errors import ConfigError
+from hddpg.metrics import Figures
 
 
 def parameter_owners(net: DDPGNetworks, config: DDPGConfig) -> dict[str, Owner]:
@@ -162,14 +163,16 @@ class DDPGLearner(LearnerBase[DDPGConfig, DDPGNetworks]):
             )
         return tb
 
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch) -> Figures:
         tb = self.batch_tensors(batch)
         critic_loss, q, features = self.critic_step(tb)
         actor_loss = self.actor_loss(tb, features)
         self.owners["actor"].step(actor_loss)
         self._soft_update(self.config.tau)
         self.update_count += 1
-        return metrics(critic_loss=critic_loss, actor_loss=actor_loss, q_mean=q.mean())
+        return metrics(
+            loss={"critic_loss": critic_loss, "actor_loss": actor_loss}, q={"q_mean": q.mean()}
+        )
 
     # -- health -------------------------------------------------------------------------
     @torch.no_grad()

@@ -20,6 +20,7 @@ from agents.common.targets import bootstrapped_target, hard_update
 from agents.dqn.config import DQNConfig
 from agents.dqn.networks import DQNNetworks
 from hddpg.errors import ConfigError
+from hddpg.metrics import Figures
 
 
 def parameter_owners(net: DQNNetworks, config: DQNConfig) -> dict[str, Owner]:
@@ -66,7 +67,7 @@ class DQNLearner(LearnerBase[DQNConfig, DQNNetworks]):
         loss = F.smooth_l1_loss(q, y, beta=1.0) if huber else F.mse_loss(q, y)
         return loss, q
 
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch) -> Figures:
         tb = self._tensors(batch, None, self.config.action_dim)
         if bool((tb.actor < 0).any()) or bool((tb.actor >= self.n_actors).any()):
             raise BatchError(f"batch.actor: expected skill indices in 0..{self.n_actors - 1}")
@@ -80,7 +81,7 @@ class DQNLearner(LearnerBase[DQNConfig, DQNNetworks]):
         self.update_count += 1
         if self.update_count % self.config.target_update_period == 0:
             hard_update(list(self.targets.parameters()), list(self.networks.parameters()))
-        return metrics(loss=loss, q_mean=q.mean())
+        return metrics(loss={"loss": loss}, q={"q_mean": q.mean()})
 
     @torch.no_grad()
     def health(self, probe: Batch) -> dict[str, float]:

@@ -44,6 +44,7 @@ from agents.common.targets import bootstrapped_target, soft_update
 from agents.hddpg.config import HDDPGConfig
 from agents.hddpg.exploration import epsilon, ou_sigma
 from agents.hddpg.networks import HDDPGNetworks
+from hddpg.metrics import Figures
 
 
 def parameter_owners(net: HDDPGNetworks, config: HDDPGConfig) -> dict[str, Owner]:
@@ -179,7 +180,7 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
         return (q - y_meta).pow(2).mean(), q
 
     # -- one update ---------------------------------------------------------------------
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch) -> Figures:
         tb = self._tensors(batch, self.n_actors, self.config.action_dim)
         if bool((tb.actor < 0).any()) or bool((tb.actor >= self.n_actors).any()):
             raise BatchError(f"batch.actor: expected actor ids in 0..{self.n_actors - 1}")
@@ -197,12 +198,16 @@ class HDDPGLearner(LearnerBase[HDDPGConfig, HDDPGNetworks]):
         self.update_count += 1
         q_heads = q_basic.detach().mean(dim=0)
         return metrics(
-            basic_critic_loss=basic_loss,
-            actor_loss=actor_loss,
-            meta_critic_loss=meta_loss,
-            meta_q_mean=q_meta.mean(),
-            q_mean=q_heads.mean(),
-            **{f"q_mean_{g}": q_heads[g] for g in range(self.n_actors)},
+            loss={
+                "basic_critic_loss": basic_loss,
+                "actor_loss": actor_loss,
+                "meta_critic_loss": meta_loss,
+            },
+            q={
+                "meta_q_mean": q_meta.mean(),
+                "q_mean": q_heads.mean(),
+                **{f"q_mean_{g}": q_heads[g] for g in range(self.n_actors)},
+            },
         )
 
     def _meta_step(

@@ -29,6 +29,7 @@ from agents.common.spec import ObsSpec
 from agents.common.targets import bootstrapped_target
 from agents.multi_ddpg.config import MultiDDPGConfig
 from agents.multi_ddpg.networks import MultiDDPGNetworks
+from hddpg.metrics import Figures
 
 
 def parameter_owners(net: MultiDDPGNetworks, config: MultiDDPGConfig) -> dict[str, Owner]:
@@ -116,7 +117,7 @@ class MultiDDPGLearner(LearnerBase[MultiDDPGConfig, MultiDDPGNetworks]):
         return -q.mean(dim=1)
 
     # -- one update ---------------------------------------------------------------------
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch) -> Figures:
         tb = self._tensors(batch, self.n_actors, self.config.action_dim)
         y = self.td_targets(tb)
         critic_loss, q, features = self.critic_loss(tb, y)
@@ -128,10 +129,11 @@ class MultiDDPGLearner(LearnerBase[MultiDDPGConfig, MultiDDPGNetworks]):
         self.update_count += 1
         q_heads = q.detach().mean(dim=0)
         return metrics(
-            critic_loss=critic_loss,
-            actor_loss=actor_loss,
-            q_mean=q_heads.mean(),
-            **{f"q_mean_{g}": q_heads[g] for g in range(self.n_actors)},
+            loss={"critic_loss": critic_loss, "actor_loss": actor_loss},
+            q={
+                "q_mean": q_heads.mean(),
+                **{f"q_mean_{g}": q_heads[g] for g in range(self.n_actors)},
+            },
         )
 
     # -- health -------------------------------------------------------------------------

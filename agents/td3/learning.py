@@ -31,6 +31,7 @@ from agents.core import LearnerState
 from agents.ddpg.learning import DDPGLearner
 from agents.td3.config import TD3Config
 from agents.td3.networks import TD3Networks
+from hddpg.metrics import Figures
 
 
 def smoothed_target_action(
@@ -74,7 +75,7 @@ class TD3Learner(DDPGLearner):
         return bootstrapped_target(self.reward(tb), tb.terminated, self.config.gamma, q_next)
 
     # -- one update ---------------------------------------------------------------------
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch) -> Figures:
         tb = self.batch_tensors(batch)
         critic_loss, q, features = self.critic_step(tb)  # both critics towards the one y
         self.update_count += 1
@@ -83,10 +84,8 @@ class TD3Learner(DDPGLearner):
             self.owners["actor"].step(actor_loss)
             self._soft_update(self.config.tau)
             self.last_actor_loss = float(actor_loss.detach())
-        out = metrics(critic_loss=critic_loss, q_mean=q.mean())
-        if self.last_actor_loss is not None:
-            out["actor_loss"] = self.last_actor_loss
-        return out
+        delayed = {} if self.last_actor_loss is None else {"actor_loss": self.last_actor_loss}
+        return metrics(loss={"critic_loss": critic_loss, **delayed}, q={"q_mean": q.mean()})
 
     # -- health -------------------------------------------------------------------------
     @torch.no_grad()

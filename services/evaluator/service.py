@@ -27,6 +27,7 @@ import zenoh
 
 from agents.common.device import configure_cpu
 from agents.common.weights import export_weights
+from hddpg.metrics import COUNTER, GAUGE, Figures
 from hddpg.provenance import provenance
 from protocol.codec import encode
 from protocol.messages import EvalResult, LearnerStatus
@@ -222,28 +223,27 @@ class EvaluatorService(Service):
         return self.stop.is_set()
 
     def _publish_metrics(self) -> None:
-        gauges: dict[str, float | None] = {
-            "weights_version": self.weights.version,
-            "weights_checksum": self.weights.checksum,
-            "next_test_episode": self.target,
-            "testing": float(self._testing),
-            "last_test_s": self.test_s,
-        }
+        """The evaluator's figures (``hddpg/metrics.py``), on the wire only: its
+        TensorBoard files hold the test results themselves, at their global episode."""
+        m = Figures()
+        m.record("weights_version", self.weights.version, GAUGE)
+        m.record("weights_checksum", self.weights.checksum, GAUGE)
+        m.record("next_test_episode", self.target, GAUGE)
+        m.record("testing", float(self._testing), GAUGE)
+        m.record("last_test_s", self.test_s, GAUGE)
         if "compound" in self.last:
-            c = self.last["compound"]
-            gauges.update(success_rate=c.success_rate, reward_mean=c.reward_mean)
+            m.record("success_rate", self.last["compound"].success_rate, GAUGE)
+            m.record("reward_mean", self.last["compound"].reward_mean, GAUGE)
         if "return" in self.last:
-            gauges.update(reward_mean=self.last["return"].reward_mean)
+            m.record("reward_mean", self.last["return"].reward_mean, GAUGE)
         if "basic" in self.last:
             for g, p in enumerate(self.last["basic"].actor_reward_per_action):
-                gauges[f"reward_per_action_{g}"] = p
-        counters = {
-            "evaluations": self.evaluations,
-            "weights_rejected": self.weights.rejects.total(),
-            **self.weights.rejects.as_counters("weights_rejected"),
-            **self.rejects.as_counters("rejected"),
-        }
-        self.metrics.publish(counters, gauges)
+                m.record(f"reward_per_action_{g}", p, GAUGE)
+        m.record("evaluations", self.evaluations, COUNTER)
+        m.record("weights_rejected", self.weights.rejects.total(), COUNTER)
+        m.record_each(self.weights.rejects.as_counters("weights_rejected"), COUNTER)
+        m.record_each(self.rejects.as_counters("rejected"), COUNTER)
+        self.metrics.publish(m)
 
 
 def eval_line(data: bytes, record: dict[str, Any]) -> bytes:

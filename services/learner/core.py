@@ -19,6 +19,7 @@ import torch
 
 from agents.common.batch import Batch
 from agents.common.device import overlaps_branches
+from hddpg.metrics import Figures
 from protocol.messages import ExperienceBatch
 from services.config import Experiment
 from services.learner.rate_limiter import RateLimiter
@@ -95,7 +96,8 @@ class LearnerCore:
         self._update_of_version: OrderedDict[int, int] = OrderedDict()
         self._published_at: OrderedDict[int, float] = OrderedDict()
         """Monotonic time each recent version was exported (this process's versions)."""
-        self.last_losses: dict[str, float] = {}
+        self.last_losses = Figures()
+        """The latest update's figures: its losses and Q means, with their families."""
         self.probe: Batch | None = None
         self._probe_seed = seed + 1
 
@@ -138,7 +140,7 @@ class LearnerCore:
     def may_update(self) -> bool:
         return self.rate.may_update() and self.replay.can_sample(self.batch_size)
 
-    def update(self) -> dict[str, float]:
+    def update(self) -> Figures:
         """Sample a minibatch, do one learner update, count it."""
         batch = self.replay.sample(self.batch_size)
         self.last_losses = self.learner.update(batch)

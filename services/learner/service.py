@@ -35,6 +35,7 @@ import zenoh
 from agents.common import health
 from agents.common.device import configure_cpu
 from hddpg.errors import HddpgError
+from hddpg.metrics import COUNTER, EXPLORATION, GAUGE, HEALTH, Figures
 from hddpg.provenance import provenance
 from protocol.codec import encode
 from protocol.errors import ProtocolError
@@ -48,7 +49,7 @@ from protocol.messages import (
 )
 from protocol.streams import LatchedPublisher, declare_alive, declare_publisher
 from runstore.checkpoint import VersionReservation, load_newest, save_checkpoint
-from services.board import Board, health_scalars, learner_scalars
+from services.board import Board
 from services.learner.core import LearnerCore
 from services.runtime import (
     Declared,
@@ -70,12 +71,6 @@ EPSILON_STEP = 0.01
 CONTROL_REPEAT_S = 2.0
 """The control stream is DROP (PROTOCOL.md §Streams): its latest value is put again this
 often, so a simulator whose link dropped one has it within this time of the link's return."""
-
-
-def _update_metric(name: str) -> str:
-    """The gauge of one update metric: Q means (``q_mean``, ``q_mean_<g>``,
-    ``meta_q_mean``) under ``q.``, losses under ``loss.``."""
-    return f"q.{name}" if "q_mean" in name else f"loss.{name}"
 
 
 def default_torch_threads() -> int:
@@ -116,7 +111,8 @@ class LearnerService(Service):
         self._last_status = -1.0
         self._next_checkpoint = time.monotonic() + self.settings.checkpoint_every_s
         self._next_health = time.monotonic() + self.settings.health_every_s
-        self.health: dict[str, float] = {}
+        self.health = Figures()
+        """The latest health measurement: in every Metrics message until the next one."""
         self._health_warnings: list[str] = []
         self._waiting_s = 0.0
         self.waited_s = 0.0
@@ -389,7 +385,8 @@ class LearnerService(Service):
         values = self.core.measure_health()
         if not values:
             return
-        self.health = values
+        self.health = Figures()
+        self.health.record_each(values, HEALTH)
         warnings = health.warnings(values)
         if warnings != self._health_warnings:
             for w in warnings:
@@ -405,56 +402,56 @@ class LearnerService(Service):
         }
         with self.ctx.folder.health_log.open("a") as f:
             f.write(json.dumps(row) + "\n")
-        self.board.scalars(row["updates"], health_scalars(values))
+        self.board.figures(row["updates"], self.health)
 
     def _publish_metrics(self) -> None:
+        """The learner's figures, each recorded with its family (``hddpg/metrics.py``):
+        one Metrics message, and the same figures in TensorBoard at the update count."""
         core, st = self.core, self.core.replay.stats
         now = time.monotonic()
         busy = max(now - self._busy_since, 1e-9)
         waiting = min(1.0, self._waiting_s / busy)
         self.waited_s += self._waiting_s
         self._busy_since, self._waiting_s = now, 0.0
-        counters = {
-            "updates": core.update_count,
-            "transitions_inserted": core.transitions_inserted,
-            "episodes": core.episodes,
-            "messages": st.messages,
-            "lost_messages": st.lost_messages,
-            "duplicate_messages": st.duplicate_messages,
-            "missing_frame_transitions": st.missing_frame_transitions,
-            "evicted_by_frames": st.evicted_by_frames,
-            "weights_published": self.weights_published,
-            "checkpoints": self.checkpoints_written,
-            "sims_joined": self.sims.joined,
-            "sims_left": self.sims.left,
-            "waited_for_experience_s": self.waited_s,
-            "rejected_experience": self.rejected_experience.total(),
-            "rejected_eval": self.rejected_eval.total(),
-            **self.rejected_experience.as_counters("rejected_experience"),
-            **self.rejected_eval.as_counters("rejected_eval"),
-        }
+        m = Figures()
+        m.record("updates", core.update_count, COUNTER)
+        m.record("transitions_inserted", core.transitions_inserted, COUNTER)
+        m.record("episodes", core.episodes, COUNTER)
+        m.record("messages", st.messages, COUNTER)
+        m.record("lost_messages", st.lost_messages, COUNTER)
+        m.record("duplicate_messages", st.duplicate_messages, COUNTER)
+        m.record("missing_frame_transitions", st.missing_frame_transitions, COUNTER)
+        m.record("evicted_by_frames", st.evicted_by_frames, COUNTER)
+        m.record("weights_published", self.weights_published, COUNTER)
+        m.record("checkpoints", self.checkpoints_written, COUNTER)
+        m.record("sims_joined", self.sims.joined, COUNTER)
+        m.record("sims_left", self.sims.left, COUNTER)
+        m.record("waited_for_experience_s", self.waited_s, COUNTER)
+        m.record("rejected_experience", self.rejected_experience.total(), COUNTER)
+        m.record("rejected_eval", self.rejected_eval.total(), COUNTER)
+        m.record_each(self.rejected_experience.as_counters("rejected_experience"), COUNTER)
+        m.record_each(self.rejected_eval.as_counters("rejected_eval"), COUNTER)
+        m.record("updates_per_s", self._meters["updates"].rate(core.update_count), GAUGE)
+        m.record("inserts_per_s", self._meters["inserts"].rate(core.transitions_inserted), GAUGE)
+        m.record("episodes_per_s", self._meters["episodes"].rate(core.episodes), GAUGE)
+        m.record("replay_size", len(core.replay), GAUGE)
+        m.record("replay_capacity", core.replay.capacity, GAUGE)
+        m.record("achieved_u", core.rate.achieved, GAUGE)
+        m.record("target_u", core.rate.updates_per_insert, GAUGE)
+        m.record("credit", max(0, core.insert_limit - core.transitions_inserted), GAUGE)
+        m.record("queue_depth", self.experience.qsize(), GAUGE)
+        m.record("alive_sims", self.sims.count(), GAUGE)
+        m.record("waiting_fraction", waiting, GAUGE)
+        m.record("weights_version", core.weights_version, GAUGE)
         sigma, epsilon = core.exploration()
-        gauges: dict[str, float | None] = {
-            "updates_per_s": self._meters["updates"].rate(core.update_count),
-            "inserts_per_s": self._meters["inserts"].rate(core.transitions_inserted),
-            "episodes_per_s": self._meters["episodes"].rate(core.episodes),
-            "replay_size": len(core.replay),
-            "replay_capacity": core.replay.capacity,
-            "achieved_u": core.rate.achieved,
-            "target_u": core.rate.updates_per_insert,
-            "credit": max(0, core.insert_limit - core.transitions_inserted),
-            "queue_depth": self.experience.qsize(),
-            "alive_sims": self.sims.count(),
-            "waiting_fraction": waiting,
-            "weights_version": core.weights_version,
-            "epsilon": epsilon,
-            **core.lag.take(),
-            **{f"sigma_{g}": s for g, s in enumerate(sigma)},
-            **{_update_metric(k): v for k, v in core.last_losses.items()},
-            **{f"health.{k}": v for k, v in self.health.items()},
-        }
-        self.metrics.publish(counters, gauges)
-        self.board.scalars(core.update_count, learner_scalars(counters, gauges))
+        m.record("epsilon", epsilon, EXPLORATION)
+        m.record_each(core.lag.take(), GAUGE)
+        for g, s in enumerate(sigma):
+            m.record(f"sigma_{g}", s, EXPLORATION)
+        m.include(core.last_losses)  # losses and Q means, as the learner declared them
+        m.include(self.health, board=False)  # in TensorBoard at the update it was measured
+        self.metrics.publish(m)
+        self.board.figures(core.update_count, m)
 
     # -- checkpoints and shutdown ------------------------------------------------------
     def _checkpoint(self, *, clean: bool) -> None:
@@ -474,7 +471,7 @@ class LearnerService(Service):
         self.checkpoints_written += 1
         self._next_checkpoint = time.monotonic() + self.settings.checkpoint_every_s
         self._next_health = time.monotonic() + self.settings.health_every_s
-        self.health: dict[str, float] = {}
+        self.health = Figures()
         self._health_warnings: list[str] = []
         log.info(
             "checkpoint %s: update %d, weights version %d (%.2f s)",

@@ -38,6 +38,7 @@ import zenoh
 from agents.common.device import configure_cpu
 from agents.core import Policy
 from hddpg.errors import HddpgError
+from hddpg.metrics import COUNTER, EXPLORATION, GAUGE, Figures
 from protocol.backpressure import CreditGate
 from protocol.codec import encode
 from protocol.errors import ProtocolError
@@ -45,7 +46,7 @@ from protocol.limits import Limits
 from protocol.messages import ExperienceBatch, ExplorationControl, LearnerStatus
 from protocol.recorder import ExperienceRecorder
 from protocol.streams import declare_alive, declare_publisher, get_latest, has_subscribers
-from services.board import Board, sim_scalars
+from services.board import Board
 from services.inbox import WEIGHTS_GET_TIMEOUT_S, Latest, WeightsInbox, weights_shapes
 from services.runtime import (
     Declared,
@@ -325,10 +326,11 @@ class SimService(Service):
         return True
 
     def _after_step(self, step: Step) -> None:
-        if step.done:
-            episode = {"sim/episode_return": step.episode_return,
-                       "sim/episode_steps": step.episode_steps}  # fmt: skip
-            self.board.scalars(self.global_episode(), episode)
+        if step.done:  # one point per episode (tools/outcomes.py reads them)
+            episode = Figures()
+            episode.record("episode_return", step.episode_return, GAUGE)
+            episode.record("episode_steps", step.episode_steps, GAUGE)
+            self.board.figures(self.global_episode(), episode)
         self._metrics_if_due()
 
     def _flush(self) -> None:
@@ -343,39 +345,41 @@ class SimService(Service):
             self._publish_metrics()
 
     def _publish_metrics(self) -> None:
+        """The simulator's figures, each with its family (``hddpg/metrics.py``): all in the
+        Metrics message; in TensorBoard (``sim/``) those not marked ``board=False``."""
         a = self.acting
-        counters = {
-            "env_steps": a.steps,
-            "episodes": a.episodes,
-            "batches_sent": a.batches,
-            "transitions_sent": a.transitions_sent,
-            "credit_wait_s": a.wait_s,
-            "weights_rejected": self.weights.rejects.total(),
-            "weights_received": self.weights.delivery.total,
-            "weights_repairs": self.inbox_weights.repairs,
-            "rejected": self.rejects.total(),
-            **{f"events.{k}": v for k, v in a.events.items()},
-            **self.weights.rejects.as_counters("weights_rejected"),
-            **self.rejects.as_counters("rejected"),
-        }
+        m = Figures()
+        m.record("env_steps", a.steps, COUNTER)
+        m.record("episodes", a.episodes, COUNTER)
+        m.record("batches_sent", a.batches, COUNTER, board=False)
+        m.record("transitions_sent", a.transitions_sent, COUNTER, board=False)
+        m.record("credit_wait_s", a.wait_s, COUNTER)
+        m.record("weights_rejected", self.weights.rejects.total(), COUNTER, board=False)
+        m.record("weights_received", self.weights.delivery.total, COUNTER, board=False)
+        m.record("weights_repairs", self.inbox_weights.repairs, COUNTER, board=False)
+        m.record("rejected", self.rejects.total(), COUNTER, board=False)
+        events = {f"events.{k}": v for k, v in a.events.items()}
+        m.record_each(events, COUNTER, board=False)
+        m.record_each(self.weights.rejects.as_counters("weights_rejected"), COUNTER, board=False)
+        m.record_each(self.rejects.as_counters("rejected"), COUNTER, board=False)
+        m.record("env_steps_per_s", self._steps_meter.rate(a.steps), GAUGE)
+        m.record("weights_version", self.weights.version, GAUGE, board=False)
+        m.record("weights_update_count", self.weights.update_count, GAUGE, board=False)
+        m.record("weights_checksum", self.weights.checksum, GAUGE, board=False)
+        m.record("pending_transitions", self.recorder.pending, GAUGE, board=False)
+        m.record("control_version", self.control.version, GAUGE, board=False)
+        m.record("return_mean", a.return_mean(), GAUGE)
+        m.record("credit", self.gate.allowance, GAUGE, board=False)
+        m.record("alive_sims", self.members.count(), GAUGE, board=False)
         exploration = a.exploration
         sigma = (exploration.sigma or ()) if exploration is not None else ()
-        gauges: dict[str, float | None] = {
-            "env_steps_per_s": self._steps_meter.rate(a.steps),
-            "weights_version": self.weights.version,
-            "weights_update_count": self.weights.update_count,
-            "weights_checksum": self.weights.checksum,
-            "pending_transitions": self.recorder.pending,
-            "control_version": self.control.version,
-            "return_mean": a.return_mean(),
-            "credit": self.gate.allowance,
-            "alive_sims": self.members.count(),
-            "epsilon": exploration.epsilon if exploration is not None else None,
-            **self.weights.delivery.take(),
-            **{f"sigma_{g}": s for g, s in enumerate(sigma)},
-        }
-        self.metrics.publish(counters, gauges)
-        self.board.scalars(self.global_episode(), sim_scalars(counters, gauges))
+        epsilon = exploration.epsilon if exploration is not None else None
+        m.record("epsilon", epsilon, EXPLORATION, board=False)  # the learner's board has it
+        m.record_each(self.weights.delivery.take(), GAUGE, board=False)
+        for g, s in enumerate(sigma):
+            m.record(f"sigma_{g}", s, EXPLORATION, board=False)
+        self.metrics.publish(m)
+        self.board.figures(self.global_episode(), m)
 
     def global_episode(self) -> int:
         """The run's global episode count, as the learner's latest status says (0 before

@@ -11,15 +11,10 @@ import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from hddpg.errors import ConfigError
+from hddpg.metrics import COUNTER, EXPLORATION, GAUGE, HEALTH, LOSS, Figures, Q
 from protocol.messages import EvalResult
 from runstore.folder import RunFolder
-from services.board import (
-    Board,
-    eval_scalars,
-    health_scalars,
-    learner_scalars,
-    writer_name,
-)
+from services.board import Board, eval_scalars, writer_name
 from services.config import load_experiment
 from tools.board import board_command
 
@@ -34,40 +29,54 @@ def points(acc: EventAccumulator, tag: str) -> list[tuple[int, float]]:
     return [(e.step, e.value) for e in acc.Scalars(tag)]
 
 
-def test_learner_figures_are_filed_by_family_at_the_update_count(tmp_path):
+def test_learner_figures_are_filed_by_their_declared_family_at_the_update_count(tmp_path):
     folder = RunFolder(tmp_path, "r1")
     board = Board(folder, "learner")
+    health = Figures()
+    health.record_each({"alive.meta_fc1": 0.75, "meta_q.choice_0": 0.5}, HEALTH)
     for updates in (0, 10, 20):
-        counters = {"updates": updates, "episodes": updates // 10, "rejected_experience": 3}
-        gauges = {
-            "updates_per_s": 5.0 + updates,
-            "achieved_u": 0.5,
-            "replay_size": 100 + updates,
-            "policy_lag_versions_mean": 1.25,
-            "epsilon": 0.9,
-            "sigma_0": 0.2,
-            "sigma_3": 0.3,
-            "loss.meta_critic_loss": 0.01 * updates,
-            "q.q_mean_2": -1.5,
-            "health.alive.meta_fc1": 0.7,  # written when measured, not with the metrics
-            "credit": None,  # no value: no point
-        }
-        board.scalars(updates, learner_scalars(counters, gauges))
-    board.scalars(15, health_scalars({"alive.meta_fc1": 0.75, "meta_q.choice_0": 0.5}))
+        m = Figures()
+        m.record("updates", updates, COUNTER)
+        m.record("episodes", updates // 10, COUNTER)
+        m.record("updates_per_s", 5.0 + updates, GAUGE)
+        m.record("policy_lag_versions_mean", 1.25, GAUGE)
+        m.record("epsilon", 0.9, EXPLORATION)
+        m.record("sigma_3", 0.3, EXPLORATION)
+        m.record("meta_critic_loss", 0.01 * updates, LOSS)
+        m.record("q_mean_2", -1.5, Q)
+        m.record("looks_like_q_mean_but_is_a_loss", 2.0, LOSS)  # the family, not the name
+        m.record("credit", None, GAUGE)  # no value: no point
+        m.include(health, board=False)  # written when measured, not with the metrics
+        board.figures(updates, m)
+    board.figures(15, health)
     board.close()
 
     acc = read(folder.path / "tb" / "learner")
-    tags = set(acc.Tags()["scalars"])
-    assert {
-        "learner/updates_per_s", "learner/achieved_u", "learner/replay_size",
-        "learner/policy_lag_versions_mean", "learner/episodes", "exploration/epsilon",
-        "exploration/sigma_0", "exploration/sigma_3", "loss/meta_critic_loss", "q/q_mean_2",
+    assert set(acc.Tags()["scalars"]) == {
+        "learner/updates", "learner/episodes", "learner/updates_per_s",
+        "learner/policy_lag_versions_mean", "exploration/epsilon", "exploration/sigma_3",
+        "loss/meta_critic_loss", "q/q_mean_2", "loss/looks_like_q_mean_but_is_a_loss",
         "health/alive.meta_fc1", "health/meta_q.choice_0",
-    } == tags  # fmt: skip
+    }  # fmt: skip
     assert points(acc, "learner/updates_per_s") == [(0, 5.0), (10, 15.0), (20, 25.0)]
     assert points(acc, "learner/episodes") == [(0, 0.0), (10, 1.0), (20, 2.0)]
     assert points(acc, "health/alive.meta_fc1") == [(15, 0.75)]
     assert points(acc, "loss/meta_critic_loss")[-1] == (20, pytest.approx(0.2))
+
+
+def test_a_figure_marked_for_the_wire_only_leaves_no_point_and_a_sim_files_under_sim(tmp_path):
+    folder = RunFolder(tmp_path, "r1")
+    board = Board(folder, "sim-2", section="sim")
+    m = Figures()
+    m.record("env_steps", 120, COUNTER)
+    m.record("return_mean", 0.5, GAUGE)
+    m.record("weights_checksum", 12345.0, GAUGE, board=False)
+    m.record("epsilon", 0.3, EXPLORATION, board=False)
+    board.figures(7, m)
+    board.close()
+    acc = read(folder.path / "tb" / "sim-2")
+    assert set(acc.Tags()["scalars"]) == {"sim/env_steps", "sim/return_mean"}
+    assert points(acc, "sim/env_steps") == [(7, 120.0)]
 
 
 def test_nan_and_infinite_values_leave_no_point_and_the_finite_ones_stay(tmp_path):

@@ -12,6 +12,7 @@ import pytest
 from agents.common.weights import export_weights
 from agents.registry import algorithm
 from hddpg.config import load_toml
+from hddpg.metrics import LOSS, Q
 from protocol.codec import decode, encode
 from protocol.messages import ExperienceBatch
 from protocol.recorder import ExperienceRecorder
@@ -81,6 +82,11 @@ def test_experience_from_a_real_simulator_trains_and_tests_the_algorithm(config)
     # U updates per inserted transition past the minimum (DQN: one per 4 steps)
     assert updates == math.floor(exp.updates_per_insert * (core.rate.inserts - exp.min_replay))
     assert updates > 10 and all(np.isfinite(v) for v in losses.values())
+    # each figure declared a loss or a Q mean by the learner itself: the Q means it has
+    # always published under q. (q_mean, q_mean_<g>, meta_q_mean), the rest under loss.
+    declared = {name: losses.family(name) for name in losses}
+    assert {n for n, f in declared.items() if f is Q} == {n for n in losses if "q_mean" in n}
+    assert {n for n, f in declared.items() if f is LOSS} == {n for n in losses if "loss" in n}
     version, count, arrays = core.next_weights()
     policy.load_weights(arrays)
     loaded = export_weights(policy.network)  # the test below drives the learner's weights

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from service_testing import Inbox, ServiceThread, make_context
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from agents.hddpg.exploration import ou_sigma
 from protocol.codec import encode
@@ -152,6 +153,36 @@ def test_learner_learns_at_u_within_credit_and_counts_what_it_refuses(
     assert ckpt.state["learner"]["update_count"] == core.update_count
     assert ckpt.state["weights_version"] == core.weights_version
     assert ckpt.state["weights_update_count"] == core.update_count
+
+    # its TensorBoard file holds the final Metrics message, every counter and gauge under
+    # its family's tag, none dropped for want of a list entry, none filed by a guess
+    final = metrics.get(
+        where=lambda x: (
+            isinstance(x, Metrics) and x.counters["checkpoints"] == svc.service.checkpoints_written
+        )
+    )
+    acc = EventAccumulator(str(ctx.folder.path / "tb" / "learner"))
+    acc.Reload()
+    last = {t: acc.Scalars(t)[-1] for t in acc.Tags()["scalars"] if not t.startswith("health/")}
+    wire = {**final.counters, **final.gauges}
+    assert set(last) <= {readme_tag(name) for name in wire}, sorted(last)
+    for name, value in wire.items():
+        if value is not None and not name.startswith("health."):
+            point = last[readme_tag(name)]
+            assert (point.step, point.value) == (core.update_count, pytest.approx(value)), name
+    assert last["learner/lost_messages"].value == 3
+    assert last["learner/rejected_experience.ExperienceBatch.rewards"].value == 1
+    assert {"loss/meta_critic_loss", "q/meta_q_mean", "exploration/sigma_0"} <= set(last)
+
+
+def readme_tag(wire_name: str) -> str:
+    """The TensorBoard tag services/README.md gives a learner's metric (by its wire name)."""
+    family, _, rest = wire_name.partition(".")
+    if family in ("loss", "q"):
+        return f"{family}/{rest}"
+    if wire_name == "epsilon" or wire_name.startswith("sigma_"):
+        return f"exploration/{wire_name}"
+    return f"learner/{wire_name}"
 
 
 def test_a_restarted_learner_resumes_with_the_checkpointed_counters(  # noqa: PLR0917
