@@ -66,13 +66,18 @@ class Figure:
 
 
 class Figures(Mapping[str, float | None]):
-    """Figures in the order they were recorded, read as ``name -> value``; a name is
-    recorded once (a second record replaces the value and family of the first)."""
+    """Figures in the order they were recorded, read as ``name -> value``. A name is one
+    figure: recorded again it keeps its place and takes the new value, and it may not
+    change family (two families' figures of one name would be one key here, two on the
+    wire: a slip, not a choice)."""
 
     def __init__(self) -> None:
         self._figures: dict[str, Figure] = {}
 
     def record(self, name: str, value: float | None, family: Family, *, board: bool = True) -> None:
+        old = self._figures.get(name)
+        if old is not None and old.family is not family:
+            raise ValueError(f"figure {name!r} recorded as {family}, already a {old.family}")
         self._figures[name] = Figure(name, value, family, board)
 
     def record_each(

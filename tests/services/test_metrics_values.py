@@ -92,11 +92,11 @@ def test_a_figure_recorded_in_one_line_reaches_the_message_and_tensorboard_by_it
     }  # fmt: skip
 
 
-def test_a_second_record_of_a_name_replaces_the_first_in_its_place():
+def test_a_second_record_of_a_name_replaces_the_first_in_its_place_and_keeps_its_family():
     m = Figures()
     m.record("reward_mean", 1.0, GAUGE)
     m.record("testing", 0.0, GAUGE)
     m.record("reward_mean", 2.0, GAUGE)
     assert list(m.gauges().items()) == [("reward_mean", 2.0), ("testing", 0.0)]
-    with pytest.raises(KeyError):
-        m.family("missing")
+    with pytest.raises(ValueError, match="'testing' recorded as loss, already a gauge"):
+        m.record("testing", 1.0, LOSS)
