@@ -71,6 +71,13 @@ class RunFolder:
     def plots(self) -> Path:
         return self.path / "plots"
 
+    def heldout_file(self, which: str, starts: str = "development") -> Path:
+        """``hddpg eval``'s JSON for the policy ``which`` on the start set ``starts``:
+        ``heldout-<which>.json`` on the development starts, ``heldout-<which>-<starts>.json``
+        on another set (``tools.heldout.STARTS``)."""
+        suffix = "" if starts == "development" else f"-{starts}"
+        return self.path / f"heldout-{which}{suffix}.json"
+
     def log_file(self, service: str, instance: str) -> Path:
         return self.logs / f"{service}-{instance}.log"
 

@@ -22,6 +22,11 @@ code that ran the test: commit, versions, machine, the run's config hash and see
 policy's own, from training, is under ``policy``) and a picture of the first
 ``--pictures`` trajectories (``.png`` beside it).
 
+``--starts confirmation`` draws the starts from another seed namespace
+(``derive_seed(run seed, "confirmation", j)``), disjoint from the development set's and
+from every test's, and writes ``heldout-<which>-confirmation.json``: the set an A/B
+study's winner is confirmed on after its arms were chosen on the development set.
+
 ``--checkpoint best`` is the policy of the run's best periodic test, ``latest`` that of
 its latest test (both kept by the evaluator in ``runs/<run>/policies/``), ``final`` the
 acting weights of the learner's newest checkpoint (written when it stops: the policy
@@ -47,6 +52,9 @@ from hddpg.provenance import provenance
 from hddpg.stats import wilson_interval
 from services.evaluator.testing import Episode, choice_figures, value_figures
 from tools.saved import open_run, policy_and_env, saved_weights
+
+STARTS = {"development": "heldout", "confirmation": "confirmation"}
+"""The held-out start sets by name: the seed word of each one's start poses."""
 
 
 def run_heldout(
@@ -203,12 +211,23 @@ def _parser() -> argparse.ArgumentParser:
         "(ckpt-N.pt); default best",
     )
     p.add_argument("--episodes", type=int, default=100, help="test episodes (default 100)")
+    p.add_argument(
+        "--starts",
+        choices=sorted(STARTS),
+        default="development",
+        help="the held-out start set (default development; confirmation: a separate seed "
+        "namespace, for confirming an A/B study's winner)",
+    )
     p.add_argument("--runs-dir", type=Path, default=Path("runs"), help="default runs")
     p.add_argument(
         "--pictures", type=int, default=10, help="trajectories drawn (default 10; 0: none)"
     )
     p.add_argument(
-        "--out", type=Path, default=None, help="JSON file (default RUN/heldout-CHECKPOINT.json)"
+        "--out",
+        type=Path,
+        default=None,
+        help="JSON file (default RUN/heldout-CHECKPOINT.json, -confirmation before .json "
+        "for the confirmation starts)",
     )
     return p
 
@@ -231,11 +250,15 @@ def main(argv: list[str] | None = None) -> int:
         def progress(done: int, successes: int) -> None:
             bar.update(task, completed=done, description=f"{args.run} ({which}) {successes}/{done}")
 
-        res = run_heldout(exp, weights, args.episodes, keep_poses=args.pictures, progress=progress)
+        word = STARTS[args.starts]
+        res = run_heldout(
+            exp, weights, args.episodes, seed_word=word, keep_poses=args.pictures,
+            progress=progress,
+        )  # fmt: skip
     trajectories = res.pop("_trajectories")
     if exp.test_basic:  # actors of basic skills under a compound choice (h-DDPG)
         res["skills"] = skill_motions(exp, weights)
-    out = args.out or folder.path / f"heldout-{which}.json"
+    out = args.out or folder.heldout_file(which, args.starts)
     report = {
         "run": args.run,
         "checkpoint": which,
@@ -243,7 +266,8 @@ def main(argv: list[str] | None = None) -> int:
         "scenario": exp.env.scenario,
         "algorithm": exp.agent.algorithm,
         **res,
-        "seeds": f"derive_seed({exp.run.seed}, 'heldout', j), j = 0..{args.episodes - 1}",
+        "starts": args.starts,
+        "seeds": f"derive_seed({exp.run.seed}, '{word}', j), j = 0..{args.episodes - 1}",
         "wall_s": round(time.monotonic() - t0, 1),
         "machine": describe_machine(),
         "provenance": provenance(exp.source, exp.run.seed),

@@ -61,6 +61,7 @@ INCOMPETENT = "incompetent"  # cells.toml's table naming the §5.7 run and its c
 BOOTSTRAP_REPS = 2000
 BOOTSTRAP_SEED = 0
 FINAL_FILES = ("heldout-final.json", "heldout-latest.json")  # the newest policy first
+CONFIRMATION_FILE = "heldout-final-confirmation.json"  # `hddpg eval --starts confirmation`
 
 # Thesis Table 5-2 (§5.8): best performance over 10 test episodes, random start poses.
 # (reward mean, reward std, success rate)
@@ -90,6 +91,7 @@ class RunSummary:
     first_80: int | None  # global episode of the first test at >= 80 % success
     heldout: dict[str, Any] | None  # heldout-best.json
     final: dict[str, Any] | None = None  # heldout-final.json, else heldout-latest.json
+    confirmation: dict[str, Any] | None = None  # heldout-final-confirmation.json
     starts: list[dict[str, Any]] = field(repr=False, default_factory=list)  # run.json's
     training: dict[str, Any] | None = None  # training.json: training episodes' ends
     compound: list[dict[str, Any]] = field(repr=False, default_factory=list)
@@ -128,6 +130,7 @@ def summarise(folder: Path) -> RunSummary:
         first_80=None if first is None else first["global_episode"],
         heldout=heldout,
         final=final,
+        confirmation=_json_or_none(folder / CONFIRMATION_FILE),
         starts=_starts(folder / "run.json"),
         training=_training(folder),
         compound=compound,
@@ -182,8 +185,11 @@ class Group:
         return f"{name} [{self.variant}]" if self.variant else name
 
     def heldout_successes(self, which: str) -> list[float]:
-        """Each seed's held-out success of its ``best`` or ``final`` policy, where tested."""
-        tests = [s.heldout if which == "best" else s.final for s in self.runs]
+        """Each seed's held-out success of its ``best`` or ``final`` policy, or of its final
+        policy on the ``confirmation`` starts, where tested."""
+        pick = {"best": lambda s: s.heldout, "final": lambda s: s.final,
+                "confirmation": lambda s: s.confirmation}[which]  # fmt: skip
+        tests = [pick(s) for s in self.runs]
         return [float(h["success_rate"]) for h in tests if h is not None]
 
 
@@ -317,7 +323,10 @@ def final_cell(s: RunSummary) -> str:
     which = "final checkpoint" if s.final.get("checkpoint") == "final" else "latest tested"
     if s.heldout is not None and s.final.get("policy") == s.heldout.get("policy"):
         which += " (= the best)"
-    return f"{which}: {_heldout_text(s.final, events=False)}"
+    text = f"{which}: {_heldout_text(s.final, events=False)}"
+    if s.confirmation is not None:
+        text += f"; confirmation starts: {_heldout_text(s.confirmation, events=False)}"
+    return text
 
 
 def verdict(ours: float, thesis_success: float) -> str:
@@ -409,7 +418,12 @@ def _final_aggregate(g: Group) -> str:
     finals = g.heldout_successes("final")
     if len(finals) < len(g.runs):
         return f"— ({len(finals)} of {len(g.runs)} seeds held out)"
-    return f"{_interval_text(finals, stats.iqm)}; mean {_interval_text(finals, stats.mean)}"
+    text = f"{_interval_text(finals, stats.iqm)}; mean {_interval_text(finals, stats.mean)}"
+    confirmed = g.heldout_successes("confirmation")
+    if confirmed:
+        text += (f"; on the confirmation starts ({len(confirmed)} of {len(g.runs)} seeds): "
+                 f"IQM {_interval_text(confirmed, stats.iqm)}")  # fmt: skip
+    return text
 
 
 def aggregate_markdown(groups: Sequence[Group]) -> str:

@@ -123,15 +123,18 @@ Step = Callable[[], "list[str] | None"]
 """One command of a run's chain, decided when its turn comes (None: nothing to do)."""
 
 
-def heldout_steps(run_id: str, runs_dir: Path, episodes: int, *, trained: bool) -> list[Step]:
+def heldout_steps(
+    run_id: str, runs_dir: Path, episodes: int, *, trained: bool, confirm: bool = False
+) -> list[Step]:
     """``hddpg eval`` of the final and the best policy: each one not yet held out, or
     both when this sweep call trains the run further (its earlier figures are stale);
-    the best policy only where a test saved one."""
+    the best policy only where a test saved one. ``confirm``: the final policy on the
+    confirmation starts too (``hddpg eval --starts confirmation``)."""
     folder = RunFolder(runs_dir, run_id)
 
-    def step(which: str) -> Step:
+    def step(which: str, starts: str = "development") -> Step:
         def command() -> list[str] | None:
-            done = (folder.path / f"heldout-{which}.json").exists() and not trained
+            done = folder.heldout_file(which, starts).exists() and not trained
             if episodes <= 0 or done:
                 return None
             if which == "best" and not (folder.policies / "best.npz").is_file():
@@ -140,11 +143,12 @@ def heldout_steps(run_id: str, runs_dir: Path, episodes: int, *, trained: bool) 
             return [
                 sys.executable, "-m", "tools.cli", "eval", run_id, "--runs-dir",
                 str(runs_dir), "--checkpoint", which, "--episodes", str(episodes),
+                "--starts", starts,
             ]  # fmt: skip
 
         return command
 
-    return [step("final"), step("best")]
+    return [step("final"), step("best")] + ([step("final", "confirmation")] if confirm else [])
 
 
 def up_command(sweep: Sweep, seed: int, runs_dir: Path, state: str) -> list[str]:
@@ -254,6 +258,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=100,
         help="held-out episodes for each run's final and best policy (default 100; 0: none)",
     )
+    p.add_argument(
+        "--confirm",
+        action="store_true",
+        help="also hold out each final policy on the confirmation starts (a seed namespace "
+        "no arm was chosen on)",
+    )
     p.add_argument("--name", default=None, help="arm name (default: config stem + overrides)")
     p.add_argument("--runs-dir", type=Path, default=Path("runs"), help="default: runs")
     p.add_argument("--report-only", action="store_true", help="report what has run; start nothing")
@@ -292,12 +302,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         state, done, target = run_state(RunFolder(runs_dir, run_id))
         if state == "finished" and (sweep.episodes is None or done >= sweep.episodes):
             print(f"sweep: {run_id} finished ({done} episodes)", flush=True)
-            steps = heldout_steps(run_id, runs_dir, args.heldout, trained=False)
+            steps = heldout_steps(
+                run_id, runs_dir, args.heldout, trained=False, confirm=args.confirm
+            )
         else:
             if state == "stopped":
                 print(f"sweep: {run_id} stopped at {done} of {target}; resuming", flush=True)
             up = up_command(sweep, seed, runs_dir, state)
-            steps = [lambda up=up: up, *heldout_steps(run_id, runs_dir, args.heldout, trained=True)]
+            held = heldout_steps(run_id, runs_dir, args.heldout, trained=True, confirm=args.confirm)
+            steps = [lambda up=up: up, *held]
         log = path.parent / f"{run_id}.up.log"
         queue.start(run_id, steps, log)
         if queue.stopping:

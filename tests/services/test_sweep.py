@@ -85,3 +85,15 @@ def test_a_sweep_runs_each_seed_holds_out_its_final_policy_and_skips_what_is_don
     other = sweep(tmp_path, "--seeds", "0", "--set", "agent.batch_size=8", "--name", "smoke")
     assert other.returncode == 2
     assert "pick another --name" in other.stderr and other.stderr.count("\n") == 1
+
+    # --confirm holds each final policy out on the confirmation starts too, once
+    confirmed = sweep(tmp_path, "--seeds", "0", "--confirm")
+    assert confirmed.returncode == 0, confirmed.stdout + confirmed.stderr
+    dev = json.loads((tmp_path / "smoke-seed0" / "heldout-final.json").read_text())
+    conf = json.loads((tmp_path / "smoke-seed0" / "heldout-final-confirmation.json").read_text())
+    assert (dev["starts"], conf["starts"]) == ("development", "confirmation")
+    assert "'heldout'" in dev["seeds"] and "'confirmation'" in conf["seeds"]
+    assert conf["policy"] == dev["policy"] and conf["episodes"] == 4
+    table = (tmp_path / "sweeps" / "smoke-report" / "TABLE_5_2.md").read_text()
+    assert "confirmation starts" in table
+    assert not (tmp_path / "smoke-seed1" / "heldout-final-confirmation.json").exists()
