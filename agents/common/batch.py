@@ -84,11 +84,7 @@ class Batch(TransitionColumns[np.ndarray]):
         if spec.image:
             expected["image"] = ((b, *spec.image_shape), np.uint8)
             expected["next_image"] = ((b, *spec.image_shape), np.uint8)
-        for name, (shape, dtype) in expected.items():
-            arr = getattr(self, name)
-            if not isinstance(arr, np.ndarray) or arr.shape != shape or arr.dtype != dtype:
-                got = f"{arr.dtype} {arr.shape}" if isinstance(arr, np.ndarray) else repr(arr)
-                raise BatchError(f"batch.{name}: expected {np.dtype(dtype)} {shape}, got {got}")
+        _check_columns(self, expected, "batch")
         if not spec.image and (self.image is not None or self.next_image is not None):
             raise BatchError("batch.image: expected None for an image-free spec")
         if self.n_step is not None:
@@ -106,13 +102,7 @@ class Batch(TransitionColumns[np.ndarray]):
         }
         if spec.image:
             expected["next_image"] = ((b, *spec.image_shape), np.uint8)
-        for name, (shape, dtype) in expected.items():
-            arr = getattr(ns, name)
-            if not isinstance(arr, np.ndarray) or arr.shape != shape or arr.dtype != dtype:
-                got = f"{arr.dtype} {arr.shape}" if isinstance(arr, np.ndarray) else repr(arr)
-                raise BatchError(
-                    f"batch.n_step.{name}: expected {np.dtype(dtype)} {shape}, got {got}"
-                )
+        _check_columns(ns, expected, "batch.n_step")
         if bool((ns.steps < 1).any()) or bool((ns.steps > n).any()):
             raise BatchError(f"batch.n_step.steps: expected values in 1..{n}")
 
@@ -146,6 +136,17 @@ class Batch(TransitionColumns[np.ndarray]):
                 next_sensors=t(ns.next_sensors),
             ),
         )
+
+
+def _check_columns(
+    columns: object, expected: dict[str, tuple[tuple[int, ...], type]], where: str
+) -> None:
+    """``BatchError`` naming the first of ``expected``'s arrays of the wrong shape or dtype."""
+    for name, (shape, dtype) in expected.items():
+        arr = getattr(columns, name)
+        if not isinstance(arr, np.ndarray) or arr.shape != shape or arr.dtype != dtype:
+            got = f"{arr.dtype} {arr.shape}" if isinstance(arr, np.ndarray) else repr(arr)
+            raise BatchError(f"{where}.{name}: expected {np.dtype(dtype)} {shape}, got {got}")
 
 
 @dataclass(frozen=True)
