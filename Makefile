@@ -18,7 +18,12 @@ NETLAB_ARGS ?= --config configs/smoke.toml --sims 2 --rate 100mbit --loss 1 --wi
 
 .PHONY: install test run lint bench clean net-lab
 
+# The network lab (tests/deploy/test_netlab.py, `make net-lab`) drops packets with nftables,
+# which a fresh Debian machine may lack: installed here when we are root with apt; elsewhere
+# the lab's test fails with one line naming what is missing.
 $(STAMP): pyproject.toml
+	command -v nft >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 \
+		&& apt-get install -y -q nftables >/dev/null; } || echo "make: nft not installed; the network lab's test will say so"
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0

@@ -86,7 +86,7 @@ def test_a_sweep_runs_each_seed_holds_out_its_final_policy_and_skips_what_is_don
     assert other.returncode == 2
     assert "pick another --name" in other.stderr and other.stderr.count("\n") == 1
 
-    # --confirm holds each final policy out on the confirmation starts too, once
+    # --confirm holds each final policy of the arm out on the confirmation starts too
     confirmed = sweep(tmp_path, "--seeds", "0", "--confirm")
     assert confirmed.returncode == 0, confirmed.stdout + confirmed.stderr
     dev = json.loads((tmp_path / "smoke-seed0" / "heldout-final.json").read_text())
@@ -96,4 +96,5 @@ def test_a_sweep_runs_each_seed_holds_out_its_final_policy_and_skips_what_is_don
     assert conf["policy"] == dev["policy"] and conf["episodes"] == 4
     table = (tmp_path / "sweeps" / "smoke-report" / "TABLE_5_2.md").read_text()
     assert "confirmation starts" in table
-    assert not (tmp_path / "smoke-seed1" / "heldout-final-confirmation.json").exists()
+    assert (tmp_path / "smoke-seed1" / "heldout-final-confirmation.json").exists()  # every seed
+    assert not (tmp_path / "smoke-seed1" / "heldout-best-confirmation.json").exists()
